@@ -1,0 +1,195 @@
+"""Controllers over batched states, as seen from Python.
+
+A :class:`Controller` is a frozen description that the simulation kernel can run: it supplies an
+integer kind and the arrays of :mod:`hopper.controllers.kernel`.  Parametric controllers (the
+network) hold a population of weight vectors, ``(P, n_params)``; each simulated trajectory names
+the row it uses, so a whole population over many starts is one batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hopper.controllers.kernel import KIND_NETWORK, KIND_NONE, KIND_RAIBERT, KIND_RAIBERT_SM
+from hopper.controllers.network import NetworkSpec, forward_numpy
+from hopper.controllers.raibert import RaibertGains
+
+__all__ = [
+    "Controller",
+    "ZeroController",
+    "RaibertController",
+    "NetworkController",
+    "NetworkSpec",
+    "RaibertGains",
+    "CONTROLLER_NAMES",
+    "make_controller",
+    "controls",
+]
+
+_NO_WEIGHTS = np.zeros((1, 1))
+_NO_NETSPEC = NetworkSpec().to_array()
+
+
+class Controller:
+    """Interface: what the kernel needs to evaluate a controller."""
+
+    name: str = "controller"
+    kind: int = KIND_NONE
+
+    def gains_array(self) -> np.ndarray:
+        return np.zeros(1)
+
+    def weights_array(self) -> np.ndarray:
+        """Population of flat weight vectors ``(P, n_params)`` (a dummy ``(1, 1)`` if none)."""
+        return _NO_WEIGHTS
+
+    def netspec_array(self) -> np.ndarray:
+        return _NO_NETSPEC
+
+    @property
+    def n_hidden(self) -> int:
+        return 0
+
+    @property
+    def population_size(self) -> int:
+        return 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+@dataclass(frozen=True)
+class ZeroController(Controller):
+    """``none``: zero hip torque and zero actuator velocity."""
+
+    name: str = "none"
+    kind: int = KIND_NONE
+
+
+@dataclass(frozen=True)
+class RaibertController(Controller):
+    """``raibert`` (the paper's autonomous form, §5.1) or ``raibert-sm`` (the state machine)."""
+
+    gains: RaibertGains = field(default_factory=RaibertGains)
+    state_machine: bool = False
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return "raibert-sm" if self.state_machine else "raibert"
+
+    @property
+    def kind(self) -> int:  # type: ignore[override]
+        return KIND_RAIBERT_SM if self.state_machine else KIND_RAIBERT
+
+    def gains_array(self) -> np.ndarray:
+        return self.gains.to_array()
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "gains": self.gains.to_dict()}
+
+
+@dataclass(frozen=True, eq=False)
+class NetworkController(Controller):
+    """The paper's sigmoid network (§4) with one weight vector or a population of them.
+
+    ``weights`` is ``(n_params,)`` or ``(P, n_params)``.
+    """
+
+    weights: np.ndarray
+    spec: NetworkSpec = field(default_factory=NetworkSpec)
+    name: str = "network"
+    kind: int = KIND_NETWORK
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.weights, dtype=np.float64)
+        if w.ndim == 1:
+            w = w[None, :]
+        if w.ndim != 2 or w.shape[1] != self.spec.n_params:
+            raise ValueError(
+                f"weights has shape {np.shape(self.weights)}; expected ({self.spec.n_params},) "
+                f"or (P, {self.spec.n_params}) for a 9-{self.spec.n_hidden}-2 network"
+            )
+        if not np.all(np.isfinite(w)):
+            raise ValueError("weights contain non-finite values")
+        object.__setattr__(self, "weights", np.ascontiguousarray(w))
+
+    def weights_array(self) -> np.ndarray:
+        return self.weights
+
+    def netspec_array(self) -> np.ndarray:
+        return self.spec.to_array()
+
+    @property
+    def n_hidden(self) -> int:
+        return self.spec.n_hidden
+
+    @property
+    def population_size(self) -> int:
+        return int(self.weights.shape[0])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "spec": self.spec.to_dict(), "population": self.population_size}
+
+    def forward(self, states: np.ndarray, row: int = 0) -> np.ndarray:
+        """NumPy forward pass of weight row ``row``: (..., 12) -> (..., 2)."""
+        return forward_numpy(states, self.weights[row], self.spec)
+
+
+#: Controllers that need no weights, by command-line name.
+CONTROLLER_NAMES = ("none", "raibert", "raibert-sm")
+
+
+def make_controller(name: str, **kwargs: Any) -> Controller:
+    """Build a named controller (``none``, ``raibert``, ``raibert-sm``, or ``network``)."""
+    if name == "none":
+        return ZeroController()
+    if name == "raibert":
+        return RaibertController(gains=kwargs.get("gains", RaibertGains()))
+    if name == "raibert-sm":
+        return RaibertController(gains=kwargs.get("gains", RaibertGains()), state_machine=True)
+    if name == "network":
+        return NetworkController(kwargs["weights"], spec=kwargs.get("spec", NetworkSpec()))
+    raise ValueError(
+        f"controller={name!r} is not known; choose one of {list(CONTROLLER_NAMES) + ['network']}"
+    )
+
+
+def controls(
+    controller: Controller,
+    states: np.ndarray,
+    params: np.ndarray,
+    *,
+    modes: np.ndarray | None = None,
+    weight_index: np.ndarray | None = None,
+) -> np.ndarray:
+    """Evaluate a controller on a batch of states with the compiled dispatch.
+
+    ``states`` (B, 12) -> ``(B, 2)`` controls.  ``modes`` (B,) default to the phase read off each
+    state; ``weight_index`` (B,) picks the population row of each state (default 0).
+    """
+    from hopper.controllers.kernel import initial_mode
+    from hopper.integrate import _controls_batch
+
+    X = np.ascontiguousarray(np.asarray(states, dtype=np.float64).reshape(-1, 12))
+    p = np.asarray(params, dtype=np.float64)
+    if modes is None:
+        modes = np.array([initial_mode(controller.kind, x, p) for x in X], dtype=np.int64)
+    if weight_index is None:
+        weight_index = np.zeros(X.shape[0], dtype=np.int64)
+    out = np.empty((X.shape[0], 2))
+    _controls_batch(
+        controller.kind,
+        X,
+        np.asarray(modes, dtype=np.int64),
+        controller.gains_array(),
+        controller.weights_array(),
+        np.asarray(weight_index, dtype=np.int64),
+        controller.netspec_array(),
+        controller.n_hidden,
+        p,
+        out,
+    )
+    return out

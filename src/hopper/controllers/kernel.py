@@ -1,0 +1,58 @@
+"""Compiled controller dispatch: one entry point for every controller inside the kernel.
+
+Numba has no virtual calls, so a controller is described to the kernel by an integer kind and
+three arrays (gains, a population of weight vectors, the network specification).  Adding a
+controller means adding a kind here; the integrator never changes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hopper._jit import njit
+from hopper.controllers.network import network_control
+from hopper.controllers.raibert import autonomous_phase, next_mode, raibert_control
+
+KIND_NONE = 0
+KIND_RAIBERT = 1
+KIND_RAIBERT_SM = 2
+KIND_NETWORK = 3
+
+
+@njit(cache=True)
+def control(
+    kind: int,
+    x: np.ndarray,
+    mode: int,
+    gains: np.ndarray,
+    w: np.ndarray,
+    netspec: np.ndarray,
+    n_hidden: int,
+    p: np.ndarray,
+) -> tuple[float, float]:
+    """Controls ``(u0 [N m], u1 [m/s])`` for one state ``x`` (12,).
+
+    ``mode`` is the state-machine mode (used by ``KIND_RAIBERT_SM`` only); ``w`` is the weight
+    row of this trajectory (used by ``KIND_NETWORK`` only).
+    """
+    if kind == KIND_RAIBERT:
+        return raibert_control(autonomous_phase(x, p), x, gains, p)
+    if kind == KIND_RAIBERT_SM:
+        return raibert_control(mode, x, gains, p)
+    if kind == KIND_NETWORK:
+        return network_control(x, w, netspec, n_hidden)
+    return 0.0, 0.0
+
+
+@njit(cache=True)
+def initial_mode(kind: int, x: np.ndarray, p: np.ndarray) -> int:
+    """Mode at the start of a simulation: the phase the state shows."""
+    return autonomous_phase(x, p)
+
+
+@njit(cache=True)
+def update_mode(kind: int, mode: int, x: np.ndarray, p: np.ndarray) -> int:
+    """Mode after an accepted step: state-machine events for ``KIND_RAIBERT_SM``, else the phase."""
+    if kind == KIND_RAIBERT_SM:
+        return next_mode(mode, x, p)
+    return autonomous_phase(x, p)
