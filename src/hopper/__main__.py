@@ -1,0 +1,5 @@
+import sys
+
+from hopper.cli import main
+
+sys.exit(main())

@@ -1,0 +1,93 @@
+"""Network weight files: one ``.npz`` holding the flat vector and its JSON description.
+
+Layout of ``FILE.npz`` (read with ``allow_pickle=False``):
+
+* ``weights``: ``(n_params,)`` float64, the flat vector of :mod:`hopper.controllers.network`;
+* ``meta``: a 0-d unicode array holding JSON with ``network`` (the :class:`NetworkSpec`:
+  hidden units, input scalings, output ranges), ``model`` (the plant it was trained on),
+  ``provenance`` (package version, time) and anything else the writer adds (training config,
+  seed, scores).
+
+A human-readable copy of ``meta`` is written beside it as ``FILE.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper.controllers import NetworkController, NetworkSpec
+from hopper.io import atomic_path, provenance, to_json, write_json
+
+
+def save_weights(
+    path: str | os.PathLike[str],
+    weights: np.ndarray,
+    spec: NetworkSpec,
+    *,
+    model: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Write a weight file (and its ``.json`` sidecar) atomically; returns the ``.npz`` path."""
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != (spec.n_params,):
+        raise ValueError(f"weights has shape {w.shape}; expected ({spec.n_params},)")
+    meta: dict[str, Any] = {
+        "format": "hopper-weights-1",
+        "network": spec.to_dict(),
+        "model": model,
+        "provenance": provenance(),
+    }
+    if extra:
+        meta.update(extra)
+    target = Path(path)
+    if target.suffix != ".npz":
+        target = target.with_suffix(".npz")
+    with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, weights=w, meta=np.array(to_json(meta, indent=None)))
+    write_json(target.with_suffix(".json"), meta)
+    return target
+
+
+def load_weights(path: str | os.PathLike[str]) -> tuple[np.ndarray, NetworkSpec, dict[str, Any]]:
+    """Read ``(weights (n_params,), spec, meta)``; ``ValueError`` naming the file if malformed."""
+    p = Path(path)
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "weights" not in z.files or "meta" not in z.files:
+                raise ValueError(
+                    f"{p}: a weights file needs arrays 'weights' and 'meta'; found {z.files}"
+                )
+            w = np.array(z["weights"], dtype=np.float64)
+            meta_text = str(z["meta"][()])
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such weights file") from None
+    except (OSError, EOFError) as exc:
+        raise ValueError(f"{p}: not a readable .npz weights file ({exc})") from None
+    except ValueError as exc:
+        if str(exc).startswith(str(p)):
+            raise
+        raise ValueError(f"{p}: not a readable .npz weights file ({exc})") from None
+    try:
+        meta = json.loads(meta_text)
+        spec = NetworkSpec.from_dict(meta["network"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{p}: malformed network specification in 'meta' ({exc})") from None
+    if w.shape != (spec.n_params,):
+        raise ValueError(
+            f"{p}: 'weights' has shape {w.shape} but the specification "
+            f"(9-{spec.n_hidden}-2) needs ({spec.n_params},)"
+        )
+    if not np.all(np.isfinite(w)):
+        raise ValueError(f"{p}: 'weights' contains non-finite values")
+    return w, spec, meta
+
+
+def load_network_controller(path: str | os.PathLike[str]) -> NetworkController:
+    """A :class:`NetworkController` from a weight file."""
+    w, spec, _ = load_weights(path)
+    return NetworkController(w, spec=spec)
