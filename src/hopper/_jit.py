@@ -1,4 +1,4 @@
-"""The one place that chooses the compiler.
+"""The one place that chooses the compiler and where its cache lives.
 
 Numba compiles the kernel for the CPU.  With ``NUMBA_DISABLE_JIT=1`` numba's decorators return
 the plain Python functions, so the same code runs (slowly) as ordinary Python: the tests use that
@@ -6,12 +6,70 @@ to check that the kernel is importable and correct without the compiler.
 
 No ``fastmath``: results must be bit-identical however the batch is split (IEEE semantics, no
 re-association or contraction into fused multiply-adds).
+
+Caching: numba's on-disk cache is keyed by the source file of each compiled entry point only, so
+after an edit of a callee in another module (say the controller) a cached caller would keep the
+old code.  The cache directory is therefore keyed by a hash of every kernel source file; a change
+anywhere in the kernel compiles afresh.  ``NUMBA_CACHE_DIR`` set by the user is respected.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+from pathlib import Path
 
+import numba
 from numba import njit, prange  # noqa: F401  (re-exported)
 
+#: Threads numba may use (its NUMBA_NUM_THREADS: all cores unless the user says otherwise).
+MAX_THREADS: int = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+
 JIT_DISABLED = os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0")
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+_KERNEL_SOURCES = (
+    "_jit.py",
+    "params.py",
+    "state.py",
+    "dynamics.py",
+    "integrate.py",
+    "controllers/kernel.py",
+    "controllers/raibert.py",
+    "controllers/network.py",
+)
+
+
+def _kernel_hash() -> str:
+    h = hashlib.sha256()
+    for name in _KERNEL_SOURCES:
+        path = _PACKAGE_DIR / name
+        h.update(name.encode())
+        if path.exists():
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _choose_cache_dir() -> str | None:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    key = _kernel_hash()
+    candidates = [
+        _PACKAGE_DIR / "__pycache__" / "numba" / key,
+        Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "hopper" / "numba" / key,
+    ]
+    for c in candidates:
+        try:
+            c.mkdir(parents=True, exist_ok=True)
+            probe = c / ".probe"
+            probe.touch()
+            probe.unlink()
+            return str(c)
+        except OSError:
+            continue
+    return None
+
+
+_cache_dir = _choose_cache_dir()
+if _cache_dir is not None:
+    numba.config.CACHE_DIR = _cache_dir  # type: ignore[attr-defined]

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from hopper.params import ModelParams
-from hopper.state import N_STATE, PHI, R, THETA, X_FT, X_TD, Y_FT
+from hopper.state import N_STATE, PHI, THETA, X_FT, X_TD, Y_FT, R
 
 #: Ranges of the paper's distribution (§5.3): phi ~ U[-pi, pi], phi - theta ~ U[-pi/2 + 0.25,
 #: pi/2 - 0.25].

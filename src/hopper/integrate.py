@@ -26,11 +26,11 @@ from typing import Any
 import numba
 import numpy as np
 
-from hopper._jit import njit, prange
+from hopper._jit import MAX_THREADS, njit, prange
 from hopper.controllers import Controller
 from hopper.controllers.kernel import control, initial_mode, update_mode
 from hopper.dynamics import state_derivative
-from hopper.params import P_A_MAX, P_A_MIN, P_M, P_m, P_r1, P_r2, ModelParams
+from hopper.params import P_A_MAX, P_A_MIN, P_M, ModelParams, P_m, P_r1, P_r2
 from hopper.state import N_STATE, wrap_angle
 
 CAUSE_NONE = 0
@@ -43,7 +43,9 @@ CAUSE_NAMES = ("none", "com_below_ground", "nonfinite")
 class RewardParams:
     """Shaping of the paper's objective (§3)."""
 
-    gamma: float = field(default=0.05, metadata={"unit": "1/(rad^2), 1/m^2, s^2/m^2", "source": "paper §3"})
+    gamma: float = field(
+        default=0.05, metadata={"unit": "1/(rad^2), 1/m^2, s^2/m^2", "source": "paper §3"}
+    )
     d_height: float = field(default=2.0, metadata={"unit": "m", "source": "paper §3"})
     d_hvel: float = field(default=0.0, metadata={"unit": "m/s", "source": "paper §3"})
 
@@ -117,7 +119,6 @@ def _observe(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d_hvel
     r2 = p[P_r2]
     st = math.sin(x[2])
     ct = math.cos(x[2])
-    sp = math.sin(x[3])
     cp = math.cos(x[3])
     r = x[4]
     mu = m * r1 + M * r
@@ -238,12 +239,46 @@ def _simulate_one(
 
 @njit(cache=True)
 def _run_row(  # type: ignore[no-untyped-def]
-    b, X0, kind, gains, W, widx, netspec, n_hidden, p, dt, n_steps, gamma, d_height, d_hvel,
-    record_every, traj, t_fall, cause, shaped, clear, x_final, mode_final, fell,
+    b,
+    X0,
+    kind,
+    gains,
+    W,
+    widx,
+    netspec,
+    n_hidden,
+    p,
+    dt,
+    n_steps,
+    gamma,
+    d_height,
+    d_hvel,
+    record_every,
+    traj,
+    t_fall,
+    cause,
+    shaped,
+    clear,
+    x_final,
+    mode_final,
+    fell,
 ):
     t, c, s, cl, md, f = _simulate_one(
-        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, p, dt, n_steps, gamma, d_height,
-        d_hvel, record_every, traj[b], x_final[b],
+        X0[b],
+        kind,
+        gains,
+        W[widx[b]],
+        netspec,
+        n_hidden,
+        p,
+        dt,
+        n_steps,
+        gamma,
+        d_height,
+        d_hvel,
+        record_every,
+        traj[b],
+        x_final[b],
     )
     t_fall[b] = t
     cause[b] = c
@@ -255,25 +290,107 @@ def _run_row(  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def _simulate_serial(  # type: ignore[no-untyped-def]
-    X0, kind, gains, W, widx, netspec, n_hidden, p, dt, n_steps, gamma, d_height, d_hvel,
-    record_every, traj, t_fall, cause, shaped, clear, x_final, mode_final, fell,
+    X0,
+    kind,
+    gains,
+    W,
+    widx,
+    netspec,
+    n_hidden,
+    p,
+    dt,
+    n_steps,
+    gamma,
+    d_height,
+    d_hvel,
+    record_every,
+    traj,
+    t_fall,
+    cause,
+    shaped,
+    clear,
+    x_final,
+    mode_final,
+    fell,
 ):
     for b in range(X0.shape[0]):
         _run_row(
-            b, X0, kind, gains, W, widx, netspec, n_hidden, p, dt, n_steps, gamma, d_height,
-            d_hvel, record_every, traj, t_fall, cause, shaped, clear, x_final, mode_final, fell,
+            b,
+            X0,
+            kind,
+            gains,
+            W,
+            widx,
+            netspec,
+            n_hidden,
+            p,
+            dt,
+            n_steps,
+            gamma,
+            d_height,
+            d_hvel,
+            record_every,
+            traj,
+            t_fall,
+            cause,
+            shaped,
+            clear,
+            x_final,
+            mode_final,
+            fell,
         )
 
 
 @njit(cache=True, parallel=True)
 def _simulate_threaded(  # type: ignore[no-untyped-def]
-    X0, kind, gains, W, widx, netspec, n_hidden, p, dt, n_steps, gamma, d_height, d_hvel,
-    record_every, traj, t_fall, cause, shaped, clear, x_final, mode_final, fell,
+    X0,
+    kind,
+    gains,
+    W,
+    widx,
+    netspec,
+    n_hidden,
+    p,
+    dt,
+    n_steps,
+    gamma,
+    d_height,
+    d_hvel,
+    record_every,
+    traj,
+    t_fall,
+    cause,
+    shaped,
+    clear,
+    x_final,
+    mode_final,
+    fell,
 ):
     for b in prange(X0.shape[0]):
         _run_row(
-            b, X0, kind, gains, W, widx, netspec, n_hidden, p, dt, n_steps, gamma, d_height,
-            d_hvel, record_every, traj, t_fall, cause, shaped, clear, x_final, mode_final, fell,
+            b,
+            X0,
+            kind,
+            gains,
+            W,
+            widx,
+            netspec,
+            n_hidden,
+            p,
+            dt,
+            n_steps,
+            gamma,
+            d_height,
+            d_hvel,
+            record_every,
+            traj,
+            t_fall,
+            cause,
+            shaped,
+            clear,
+            x_final,
+            mode_final,
+            fell,
         )
 
 
@@ -357,17 +474,35 @@ def simulate(
     mode_final = np.empty(B, dtype=np.int64)
     fell = np.empty(B, dtype=np.bool_)
     args = (
-        X0, controller.kind, controller.gains_array(), W, widx, controller.netspec_array(),
-        controller.n_hidden, model.to_array(), float(dt), n_steps, reward.gamma, reward.d_height,
-        reward.d_hvel, int(record_every) if record_every else 1, traj, t_fall, cause, shaped,
-        clear, x_final, mode_final, fell,
+        X0,
+        controller.kind,
+        controller.gains_array(),
+        W,
+        widx,
+        controller.netspec_array(),
+        controller.n_hidden,
+        model.to_array(),
+        float(dt),
+        n_steps,
+        reward.gamma,
+        reward.d_height,
+        reward.d_hvel,
+        int(record_every) if record_every else 1,
+        traj,
+        t_fall,
+        cause,
+        shaped,
+        clear,
+        x_final,
+        mode_final,
+        fell,
     )
     if threads == 1 or B <= 1:
         _simulate_serial(*args)
     else:
-        n_threads = numba.config.NUMBA_NUM_THREADS if threads <= 0 else int(threads)
+        n_threads = MAX_THREADS if threads <= 0 else int(threads)
         previous = numba.get_num_threads()
-        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+        numba.set_num_threads(min(n_threads, MAX_THREADS))
         try:
             # Small chunks: trajectories end at very different times, so hand them out finely.
             with numba.parallel_chunksize(4):

@@ -63,7 +63,9 @@ def add_controller_options(p: argparse.ArgumentParser, *, required: bool = True)
     p.add_argument("--weights", default=None, help="weights file (.npz) of a network controller")
 
 
-def resolve_controller(name: str | None, weights: str | None, *, option: str = "--controller") -> Controller:
+def resolve_controller(
+    name: str | None, weights: str | None, *, option: str = "--controller"
+) -> Controller:
     """The controller named on the command line (a weights file implies ``network``)."""
     if name is None and weights is not None:
         name = "network"

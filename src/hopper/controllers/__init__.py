@@ -13,20 +13,27 @@ from typing import Any
 
 import numpy as np
 
-from hopper.controllers.kernel import KIND_NETWORK, KIND_NONE, KIND_RAIBERT, KIND_RAIBERT_SM
+from hopper.controllers.kernel import (
+    KIND_HELD,
+    KIND_NETWORK,
+    KIND_NONE,
+    KIND_RAIBERT,
+    KIND_RAIBERT_SM,
+)
 from hopper.controllers.network import NetworkSpec, forward_numpy
 from hopper.controllers.raibert import RaibertGains
 
 __all__ = [
+    "CONTROLLER_NAMES",
     "Controller",
-    "ZeroController",
-    "RaibertController",
+    "HeldControls",
     "NetworkController",
     "NetworkSpec",
+    "RaibertController",
     "RaibertGains",
-    "CONTROLLER_NAMES",
-    "make_controller",
+    "ZeroController",
     "controls",
+    "make_controller",
 ]
 
 _NO_WEIGHTS = np.zeros((1, 1))
@@ -136,6 +143,35 @@ class NetworkController(Controller):
     def forward(self, states: np.ndarray, row: int = 0) -> np.ndarray:
         """NumPy forward pass of weight row ``row``: (..., 12) -> (..., 2)."""
         return forward_numpy(states, self.weights[row], self.spec)
+
+
+@dataclass(frozen=True, eq=False)
+class HeldControls(Controller):
+    """Controls held constant through a simulation, one row per trajectory.
+
+    ``values`` is ``(B, 2)``: ``(u0 [N m], u1 [m/s])``; simulate with
+    ``weight_index=np.arange(B)``.  This is how an environment steps the same compiled
+    simulator with externally chosen actions (zero-order hold over a control step).
+    """
+
+    values: np.ndarray
+    name: str = "held"
+    kind: int = KIND_HELD
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(np.atleast_2d(np.asarray(self.values, dtype=np.float64)))
+        if v.ndim != 2 or v.shape[1] != 2:
+            raise ValueError(f"values has shape {np.shape(self.values)}; expected (B, 2)")
+        if not np.all(np.isfinite(v)):
+            raise ValueError("values contain non-finite controls")
+        object.__setattr__(self, "values", v)
+
+    def weights_array(self) -> np.ndarray:
+        return self.values
+
+    @property
+    def population_size(self) -> int:
+        return int(self.values.shape[0])
 
 
 #: Controllers that need no weights, by command-line name.

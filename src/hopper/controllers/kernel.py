@@ -17,6 +17,9 @@ KIND_NONE = 0
 KIND_RAIBERT = 1
 KIND_RAIBERT_SM = 2
 KIND_NETWORK = 3
+#: Controls held constant over the simulation: ``w = (u0, u1)`` (zero-order hold, e.g. a
+#: Gymnasium environment's action over one control step).
+KIND_HELD = 4
 
 
 @njit(cache=True)
@@ -33,7 +36,7 @@ def control(
     """Controls ``(u0 [N m], u1 [m/s])`` for one state ``x`` (12,).
 
     ``mode`` is the state-machine mode (used by ``KIND_RAIBERT_SM`` only); ``w`` is the weight
-    row of this trajectory (used by ``KIND_NETWORK`` only).
+    row of this trajectory (``KIND_NETWORK``) or its held controls (``KIND_HELD``).
     """
     if kind == KIND_RAIBERT:
         return raibert_control(autonomous_phase(x, p), x, gains, p)
@@ -41,6 +44,8 @@ def control(
         return raibert_control(mode, x, gains, p)
     if kind == KIND_NETWORK:
         return network_control(x, w, netspec, n_hidden)
+    if kind == KIND_HELD:
+        return w[0], w[1]
     return 0.0, 0.0
 
 

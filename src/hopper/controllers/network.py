@@ -107,7 +107,9 @@ class NetworkSpec:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
-            raise ValueError(f"unknown network specification key(s) {unknown}; allowed {sorted(known)}")
+            raise ValueError(
+                f"unknown network specification key(s) {unknown}; allowed {sorted(known)}"
+            )
         kw: dict[str, Any] = {}
         for k, v in d.items():
             kw[k] = tuple(float(e) for e in v) if isinstance(v, list | tuple) else v

@@ -25,8 +25,18 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.params import P_rs0
-from hopper.state import PHI, PHI_DOT, R, R_DOT, THETA, THETA_DOT, Y_FT, body_com_x_velocity
-from hopper.state import com_velocity, wrap_angle
+from hopper.state import (
+    PHI,
+    PHI_DOT,
+    R_DOT,
+    THETA,
+    THETA_DOT,
+    Y_FT,
+    R,
+    body_com_x_velocity,
+    com_velocity,
+    wrap_angle,
+)
 
 # Phases / modes (shared by the autonomous classification and the state machine).
 FLIGHT = 0
