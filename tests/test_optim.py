@@ -12,10 +12,13 @@ import pytest
 from scipy.optimize import minimize
 
 from hopper.optim import (
+    ARS,
+    CMAES,
     OPTIMIZERS,
     LineSearch,
     LineSearchSettings,
     NelderMead,
+    OpenAIES,
     Optimizer,
     SimplexSettings,
     coefficients,
@@ -252,7 +255,13 @@ def test_run_hands_the_batch_function_a_read_only_array():
 
 
 def test_registry_and_factory():
-    assert OPTIMIZERS == {"line-search": LineSearch, "nelder-mead": NelderMead}
+    assert OPTIMIZERS == {
+        "line-search": LineSearch,
+        "nelder-mead": NelderMead,
+        "cma-es": CMAES,
+        "openai-es": OpenAIES,
+        "ars": ARS,
+    }
     for name, cls in OPTIMIZERS.items():
         assert cls.name == name
         assert isinstance(make_optimizer(name, np.zeros(3), rng=np.random.default_rng(0)), cls)

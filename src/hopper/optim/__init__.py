@@ -5,7 +5,10 @@ the caller evaluates them anywhere and tells the losses (minimised; tell ``-R`` 
 reward). See :mod:`hopper.optim.base` for the contract.
 
 * :class:`LineSearch` (``"line-search"``): the heuristic linear search of §5.2;
-* :class:`NelderMead` (``"nelder-mead"``): the downhill simplex of §5, batched.
+* :class:`NelderMead` (``"nelder-mead"``): the downhill simplex of §5, batched;
+* :class:`CMAES` (``"cma-es"``): CMA-ES through pycma, separable (diagonal) by default;
+* :class:`OpenAIES` (``"openai-es"``): the evolution strategy of Salimans et al. 2017;
+* :class:`ARS` (``"ars"``): Augmented Random Search V1-t of Mania et al. 2018.
 
 Example
 -------
@@ -21,12 +24,17 @@ from typing import Any
 
 import numpy as np
 
+from hopper.optim.ars import ARS, ARSSettings
 from hopper.optim.base import Optimizer, Settings, load_state, run, save_state
+from hopper.optim.cmaes import CMAES, CMAESSettings
+from hopper.optim.es import AntitheticSearch, OpenAIES, OpenAIESSettings, centered_ranks
 from hopper.optim.line_search import LineSearch, LineSearchSettings, filter_line, select_on_line
 from hopper.optim.simplex import Coefficients, NelderMead, SimplexSettings, coefficients
 
 #: Every optimiser by name; ``make_optimizer`` and the contract tests go through it.
-OPTIMIZERS: dict[str, type[Optimizer]] = {cls.name: cls for cls in (LineSearch, NelderMead)}
+OPTIMIZERS: dict[str, type[Optimizer]] = {
+    cls.name: cls for cls in (LineSearch, NelderMead, CMAES, OpenAIES, ARS)
+}
 
 
 def make_optimizer(name: str, x0: Any, *, rng: np.random.Generator, **settings: Any) -> Optimizer:
@@ -53,14 +61,22 @@ def make_optimizer(name: str, x0: Any, *, rng: np.random.Generator, **settings: 
 
 
 __all__ = [
+    "ARS",
+    "CMAES",
     "OPTIMIZERS",
+    "ARSSettings",
+    "AntitheticSearch",
+    "CMAESSettings",
     "Coefficients",
     "LineSearch",
     "LineSearchSettings",
     "NelderMead",
+    "OpenAIES",
+    "OpenAIESSettings",
     "Optimizer",
     "Settings",
     "SimplexSettings",
+    "centered_ranks",
     "coefficients",
     "filter_line",
     "load_state",
