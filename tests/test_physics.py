@@ -642,4 +642,5 @@ def test_raibert_default_gains_are_the_spec_values() -> None:
         assert getattr(g, name) == getattr(r, name), name
     assert g.v_retract == r.v_retract
     assert g.xdot_source == "body"
-    assert math.isinf(g.torque_limit)  # §5: no torque limit for this controller
+    assert g.torque_limit is None  # §5: no torque limit for this controller
+    assert math.isinf(g.to_array()[10])

@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import math
 import os
 import platform
 import tempfile
@@ -72,9 +73,27 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"cannot write {type(o).__name__} as JSON")
 
 
+def _finite_json(obj: Any) -> Any:
+    """Replace non-finite floats by the strings "inf", "-inf", "nan" (strict JSON has none)."""
+    if isinstance(obj, float | np.floating):
+        v = float(obj)
+        if math.isfinite(v):
+            return v
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _finite_json(obj.tolist())
+    return obj
+
+
 def to_json(obj: Any, *, indent: int | None = 2) -> str:
-    """JSON text; non-finite floats are written as null-free strings by ``json`` (Infinity)."""
-    return json.dumps(obj, indent=indent, default=_json_default, sort_keys=False)
+    """Strict JSON text: numpy scalars and arrays converted, non-finite floats as strings."""
+    return json.dumps(
+        _finite_json(obj), indent=indent, default=_json_default, sort_keys=False, allow_nan=False
+    )
 
 
 def write_json(path: str | os.PathLike[str], obj: Any) -> Path:

@@ -81,15 +81,16 @@ class RaibertGains:
     v_thrust: float = _g(0.2, "m/s", _SRC_V)
     v_retract: float = _g(-0.2, "m/s", _SRC_V)
     xdot_source: str = _g("body", "-", "Tedrake's controller uses the body COM")
-    torque_limit: float = _g(math.inf, "N m", "model.md §5: no limit for this controller")
+    #: |u0| limit; None (the default) for none, as model.md §5 says for this controller.
+    torque_limit: float | None = _g(None, "N m", "model.md §5: no limit for this controller")
 
     def __post_init__(self) -> None:
         if self.xdot_source not in ("body", "com"):
             raise ValueError(
                 f"xdot_source={self.xdot_source!r} is not allowed; choose 'body' or 'com'"
             )
-        if not self.torque_limit > 0:
-            raise ValueError(f"torque_limit={self.torque_limit!r} must be > 0 (inf for none)")
+        if self.torque_limit is not None and not self.torque_limit > 0:
+            raise ValueError(f"torque_limit={self.torque_limit!r} must be > 0 (None for none)")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, float) and math.isnan(v):
@@ -108,7 +109,7 @@ class RaibertGains:
         g[G_V_THRUST] = self.v_thrust
         g[G_V_RETRACT] = self.v_retract
         g[G_XDOT_WHOLE_COM] = 1.0 if self.xdot_source == "com" else 0.0
-        g[G_TORQUE_LIMIT] = self.torque_limit
+        g[G_TORQUE_LIMIT] = math.inf if self.torque_limit is None else self.torque_limit
         return g
 
     def to_dict(self) -> dict[str, Any]:

@@ -1,0 +1,385 @@
+"""Deep-RL baseline: PPO on the hopper environment, then ROS@5s on the frozen evaluation set.
+
+PPO (Schulman et al. 2017, the Stable-Baselines3 implementation, CPU torch) learns a policy for
+``hopper/RaibertHopper-v0`` within a stated budget of *simulated time*, the currency in which the
+paper's recipe and CMA-ES are compared: the budget counts every simulated second of every
+training episode, up to the falls.  The paper's objective (§3) is the learner's return: the
+shaped integrand integrated over each control step (here divided by the control step, so the
+per-step reward is the step's mean integrand in ``[0, 1]`` whatever the step), episodes ending
+at a fall or at T = 5 s (truncation, bootstrapped).  Starts are drawn from the paper's
+distribution (§5.3) with the training seed; nothing trains on the evaluation set.
+
+The learned policy is a deterministic function of the observation (the mean action), sampled
+every control step and held in between (zero-order hold), so it is evaluated by stepping the
+batched environment from each frozen start to T = 5 s (``hopper.gym.vector.rollout_policy``);
+the figures are computed by the same code as ``hopper evaluate`` (``hopper.analysis.ros``)
+and written in its format (``summary.json``, ``config.json``, ``results.npz``).
+
+Usage::
+
+    .venv/bin/python scripts/train_ppo.py --sim-seconds 20000 --seed 0 --out runs/ppo-s0
+    .venv/bin/python scripts/train_ppo.py --evaluate runs/ppo-s0/policy.zip --out runs/ppo-s0
+    .venv/bin/python scripts/train_ppo.py --smoke --out /tmp/ppo-smoke     # seconds
+
+Writes into ``--out``: ``policy.zip`` (the SB3 model), ``training.json`` (configuration, seed,
+budget and simulated time used, learning curve, provenance), and the evaluation files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper.analysis.ros import Evaluation, json_ready, states_sha256
+from hopper.controllers import NetworkSpec
+from hopper.integrate import CAUSE_NAMES
+from hopper.io import atomic_path, provenance, to_json, write_json
+
+HORIZON = 5.0  # paper §3: T = 5 s
+
+
+@dataclass(frozen=True)
+class PolicyDescription:
+    """What a report records about the learned policy (stands in for a controller)."""
+
+    info: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.info)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument(
+        "--sim-seconds", type=float, default=20000.0,
+        help="training budget in simulated seconds (all episodes, up to the falls)",
+    )  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="training seed (starts, PPO, torch)")
+    p.add_argument("--n-envs", type=int, default=16, help="hoppers stepped together")
+    p.add_argument(
+        "--control-dt", type=float, default=0.01,
+        help="control step [s] (the policy is sampled and held this long)",
+    )  # fmt: skip
+    p.add_argument("--sim-dt", type=float, default=1e-4, help="RK4 step [s] (model.md §9)")
+    p.add_argument("--preset", default="tedrake", help="plant preset")
+    p.add_argument("--gamma", type=float, default=0.99, help="discount per control step")
+    p.add_argument("--gae-lambda", type=float, default=0.95)
+    p.add_argument("--n-steps", type=int, default=256, help="rollout length per hopper")
+    p.add_argument("--batch-size", type=int, default=512)
+    p.add_argument("--n-epochs", type=int, default=10)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--clip-range", type=float, default=0.2)
+    p.add_argument("--log-std-init", type=float, default=-1.0, help="initial log std of actions")
+    p.add_argument("--net-arch", default="64,64", help="hidden layer sizes of policy and value")
+    p.add_argument("--threads", type=int, default=1, help="simulator threads (0: all cores)")
+    p.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads")
+    p.add_argument(
+        "--n-eval", type=int, default=None,
+        help="evaluate on the first N starts of the frozen set (default: all 10,000)",
+    )  # fmt: skip
+    p.add_argument("--eval-batch", type=int, default=2000, help="starts simulated together")
+    p.add_argument(
+        "--evaluate", type=Path, default=None, metavar="POLICY_ZIP",
+        help="skip training; evaluate this saved policy (its training.json beside it is read)",
+    )  # fmt: skip
+    p.add_argument("--smoke", action="store_true", help="a tiny run (seconds) to test the script")
+    p.add_argument("--quiet", action="store_true", help="print only the final JSON line")
+    return p
+
+
+def _check(args: argparse.Namespace) -> None:
+    def bad(option: str, value: Any, allowed: str) -> None:
+        raise SystemExit(f"train_ppo.py: error: {option}={value!r}: {allowed}")
+
+    if not (math.isfinite(args.sim_seconds) and args.sim_seconds > 0):
+        bad("--sim-seconds", args.sim_seconds, "must be a positive number of seconds")
+    for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "eval_batch"):
+        if getattr(args, name) < 1:
+            bad("--" + name.replace("_", "-"), getattr(args, name), "must be a positive integer")
+    if args.n_eval is not None and args.n_eval < 1:
+        bad("--n-eval", args.n_eval, "must be a positive number of starts")
+    if not 0 < args.gamma <= 1:
+        bad("--gamma", args.gamma, "must lie in (0, 1]")
+    try:
+        [int(h) for h in args.net_arch.split(",")]
+    except ValueError:
+        bad("--net-arch", args.net_arch, "must be comma-separated layer sizes, e.g. 64,64")
+
+
+def _smoke(args: argparse.Namespace) -> None:
+    """A run of a few seconds that exercises every path of the script."""
+    args.n_envs = 4
+    args.n_steps = 32
+    args.batch_size = 64
+    args.n_epochs = 1
+    args.sim_seconds = 2 * args.n_envs * args.n_steps * args.control_dt
+    args.n_eval = 8 if args.n_eval is None else args.n_eval
+    args.eval_batch = 8
+
+
+def _env_config(args: argparse.Namespace) -> Any:
+    from hopper.gym import HopperEnvConfig
+
+    return HopperEnvConfig(
+        control_dt=args.control_dt, sim_dt=args.sim_dt, horizon=HORIZON, preset=args.preset
+    )
+
+
+def train(args: argparse.Namespace, log: Any) -> tuple[Any, dict[str, Any]]:
+    """Train PPO within the budget; returns the model and the training record."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from hopper.gym.vector import make_sb3_vec_env
+
+    torch.set_num_threads(args.torch_threads)
+    cfg = _env_config(args)
+    spec = NetworkSpec()
+    venv = make_sb3_vec_env(
+        args.n_envs,
+        config=cfg,
+        scale_inputs=spec,
+        reward_scale=1.0 / cfg.control_dt,
+        threads=args.threads,
+    )
+    venv.seed(args.seed)
+    monitored = VecMonitor(venv)
+    # PPO learns from whole rollouts of n_envs x n_steps control steps; take as many as fit in
+    # the budget (at least one), so the simulated time never exceeds it (an episode that falls
+    # mid-step simulates less than a whole step).
+    rollout = args.n_envs * args.n_steps
+    env_steps = max(1, math.floor(args.sim_seconds / cfg.control_dt / rollout)) * rollout
+    curve: list[dict[str, float]] = []
+    t_start = time.perf_counter()
+
+    class Curve(BaseCallback):  # type: ignore[misc]
+        """Records the learning curve after every rollout."""
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:
+            eps = list(self.model.ep_info_buffer)
+            lengths = [e["l"] * cfg.control_dt for e in eps]
+            row = {
+                "env_steps": float(self.model.num_timesteps),
+                "simulated_s": venv.simulated_time,
+                "episodes": float(venv.episodes),
+                "mean_episode_s": float(np.mean(lengths)) if lengths else float("nan"),
+                "wall_s": time.perf_counter() - t_start,
+            }
+            curve.append(row)
+            log(
+                f"  {row['simulated_s']:10.1f} sim-s  {int(row['episodes']):7d} episodes  "
+                f"mean episode {row['mean_episode_s']:.3f} s  ({row['wall_s']:.0f} s wall)"
+            )
+
+    sizes = [int(h) for h in args.net_arch.split(",")]
+    model = PPO(
+        "MlpPolicy",
+        monitored,
+        learning_rate=args.learning_rate,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        policy_kwargs={"net_arch": {"pi": sizes, "vf": sizes}, "log_std_init": args.log_std_init},
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
+    log(f"training PPO: budget {args.sim_seconds:g} simulated s, {args.n_envs} hoppers")
+    model.learn(total_timesteps=env_steps, callback=Curve())
+    wall = time.perf_counter() - t_start
+    record = {
+        "algorithm": "PPO (stable-baselines3)",
+        "budget_sim_seconds": args.sim_seconds,
+        "simulated_seconds": venv.simulated_time,
+        "env_steps": int(model.num_timesteps),
+        "episodes": int(venv.episodes),
+        "wall_s": wall,
+        "seed": args.seed,
+        "n_envs": args.n_envs,
+        "env": cfg.to_dict(),
+        "observation_scaling": {
+            "input_shift": list(spec.input_shift),
+            "input_scale": list(spec.input_scale),
+            "source": "model.md §6",
+        },
+        "reward_scale": 1.0 / cfg.control_dt,
+        "ppo": {
+            "gamma": args.gamma,
+            "gae_lambda": args.gae_lambda,
+            "n_steps": args.n_steps,
+            "batch_size": args.batch_size,
+            "n_epochs": args.n_epochs,
+            "learning_rate": args.learning_rate,
+            "ent_coef": args.ent_coef,
+            "clip_range": args.clip_range,
+            "log_std_init": args.log_std_init,
+            "net_arch": sizes,
+            "torch_threads": args.torch_threads,
+        },
+        "curve": curve,
+        "versions": _versions(),
+        "provenance": provenance(),
+    }
+    return model, record
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    return {
+        "torch": torch.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+    }
+
+
+def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: Any) -> dict:
+    """ROS@5s of the deterministic policy on the frozen evaluation set (or its first N)."""
+    from hopper.gym import HopperEnvConfig
+    from hopper.gym.vector import rollout_policy, scale_observations
+    from hopper.params import preset
+
+    env = record["env"]
+    cfg = HopperEnvConfig(
+        control_dt=env["control_dt"], sim_dt=env["sim_dt"], horizon=env["horizon"],
+        preset=env["preset"],
+    )  # fmt: skip
+    model_params = preset(env["preset"])
+    try:
+        from hopper.evalset import load_eval_set
+
+        es = load_eval_set(model_params)
+        source = es.describe()
+        phi, alpha, states = es.body_angle, es.hip_angle, es.states
+    except (ImportError, ValueError) as exc:
+        # Without the frozen set, a fixed-seed sample of the same distribution (said so).
+        from hopper.initial_conditions import sample_starts
+
+        log(f"frozen evaluation set unavailable ({exc}); using 10,000 starts of seed 20021005")
+        phi, alpha, states = sample_starts(10_000, np.random.default_rng(20021005), model_params)
+        source = {"source": "sampled", "n": 10_000, "seed": 20021005}
+    n = states.shape[0] if args.n_eval is None else min(args.n_eval, states.shape[0])
+    if n < states.shape[0]:
+        source = {**source, "subset": f"first {n} of {states.shape[0]}", "n": n}
+    phi, alpha, states = phi[:n], alpha[:n], states[:n]
+    source["sha256_states"] = states_sha256(states)
+    spec = NetworkSpec(
+        input_shift=tuple(record["observation_scaling"]["input_shift"]),
+        input_scale=tuple(record["observation_scaling"]["input_scale"]),
+    )
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        action, _ = model.predict(scale_observations(obs, spec), deterministic=True)
+        return np.asarray(action, dtype=np.float64)
+
+    log(f"evaluating on {n} starts ({source['source']})")
+    t0 = time.perf_counter()
+    out = rollout_policy(
+        policy, states, config=cfg, batch_size=args.eval_batch, threads=args.threads
+    )
+    wall = time.perf_counter() - t0
+    success = (~out["fell"])[None, :]
+    ev = Evaluation(
+        controller={"name": "ppo"},
+        model=model_params.to_dict(),
+        dt=cfg.sim_dt,
+        horizons=(cfg.horizon,),
+        t_fall=out["t_fall"],
+        fell=out["fell"],
+        cause=out["cause"],
+        min_body_height=out["min_body_height"],
+        success=success,
+        body_clear=success & (out["min_body_height"] > 0.0)[None, :],
+        states_sha256=states_sha256(states),
+        threads=args.threads,
+        wall_time=wall,
+    )
+    description = PolicyDescription(
+        {
+            "name": "ppo",
+            "policy_file": str(args.evaluate or args.out / "policy.zip"),
+            "control_dt": cfg.control_dt,
+            "sampled_data": "zero-order hold of the mean action every control_dt",
+            "training_seed": record["seed"],
+            "training_sim_seconds": record.get("simulated_seconds"),
+        }
+    )
+    from hopper.commands.evaluate import NamedController, StartSet, write_evaluation
+
+    named = NamedController(description, "ppo")  # type: ignore[arg-type]
+    summary = ev.to_dict()
+    summary["label"] = "ppo"
+    summary["controller"] = named.describe()
+    summary["starts"] = source
+    summary["control_dt"] = cfg.control_dt
+    write_evaluation(
+        args.out, [(named, ev)], StartSet(phi, alpha, states, source), summary,
+        extra_config={"command": "scripts/train_ppo.py", "control_dt": cfg.control_dt,
+                      "training": {k: v for k, v in record.items() if k != "curve"}},
+    )  # fmt: skip
+    causes = {CAUSE_NAMES[c]: int(np.count_nonzero(out["cause"] == c)) for c in (1, 2)}
+    log(
+        f"ROS@5s {summary['ros']:.4f} [{summary['ros_ci_low']:.4f}, {summary['ros_ci_high']:.4f}]"
+        f"  ({summary['successes']}/{n}), RMST {summary['rmst']:.3f} s, falls {causes}, "
+        f"{wall:.1f} s wall"
+    )
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.smoke:
+        _smoke(args)
+    _check(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    def log(msg: str) -> None:
+        if not args.quiet:
+            print(msg, flush=True)
+
+    from stable_baselines3 import PPO
+
+    if args.evaluate is not None:
+        record = json.loads((args.evaluate.parent / "training.json").read_text())
+        model = PPO.load(args.evaluate, device="cpu")
+    else:
+        model, record = train(args, log)
+        with atomic_path(args.out / "policy.zip") as tmp:
+            model.save(tmp)
+        write_json(args.out / "training.json", json_ready(record))
+        log(
+            f"trained: {record['simulated_seconds']:.1f} simulated s, {record['env_steps']} steps, "
+            f"{record['episodes']} episodes, {record['wall_s']:.1f} s wall"
+        )
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
+    summary = evaluate(model, record, args, log)
+    keys = ("n", "successes", "ros", "ros_ci_low", "ros_ci_high", "rmst")
+    print(to_json(json_ready({k: summary[k] for k in keys}), indent=None))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,385 @@
+"""ROS@T: the finite-time basin stability of a controller on a set of starts (metric.md §2-§3).
+
+A start *succeeds at T* if the whole-robot COM stays strictly above the ground and the state
+stays finite for all ``t`` in ``[0, T]`` (metric.md §2).  One simulation to the longest horizon
+answers every shorter one: a start succeeds at ``T`` iff it did not fall within the simulated
+horizon or fell after ``T`` (``t_f > T``).  The same rule gives the survival curve.
+
+The stricter *body clear* criterion (hip and body COM above the ground throughout ``[0, T]``)
+needs the lowest body height over ``[0, T]``; the simulator reports it over the whole run, which
+decides every start whose body stayed clear for the whole run.  The few successes whose body
+touched the ground at some time in the run are simulated again to ``T`` to decide whether that
+happened before ``T`` (the same integrator on the same start gives the same bits).
+
+Work is done in chunks so that a progress bar can advance; the chunking does not change any
+number, since the integrator treats every trajectory independently.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hopper.analysis.stats import PairedTable, paired_table, rmst, survival_curve, wilson_interval
+from hopper.controllers import Controller
+from hopper.initial_conditions import START_AREA
+from hopper.integrate import CAUSE_NAMES, CAUSE_NONE, horizon_steps, simulate
+from hopper.params import ModelParams
+from hopper.state import N_STATE
+
+#: Starts per chunk between progress updates.
+DEFAULT_CHUNK = 500
+
+ProgressCallback = Callable[[int], object]
+
+
+def json_ready(obj: Any) -> Any:
+    """``obj`` with non-finite floats replaced by the strings ``"inf"``, ``"-inf"``, ``"nan"``.
+
+    Python's ``json`` writes them as ``Infinity``/``NaN``, which strict JSON readers reject (a
+    controller's unlimited torque is ``inf``).
+    """
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, float | np.floating) and not math.isfinite(obj):
+        return "nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
+    return obj
+
+
+def states_sha256(states: np.ndarray) -> str:
+    """SHA-256 of a batch of initial states (float64, C order): identifies a start set."""
+    a = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+    return hashlib.sha256(a.tobytes()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    """Outcomes of one controller on ``n`` starts, at ``H`` horizons.
+
+    Attributes
+    ----------
+    controller, model : descriptions (``to_dict()``) of the controller and the plant.
+    dt : RK4 step [s].
+    horizons : the horizons T [s]; the first is the headline.
+    t_fall : (n,) fall time [s], the longest horizon for starts that did not fall.
+    fell : (n,) bool, fell within the longest horizon.
+    cause : (n,) int8, :data:`hopper.integrate.CAUSE_NAMES` index of the fall.
+    min_body_height : (n,) lowest hip or body-COM height over the run [m].
+    success : (H, n) bool, success at each horizon.
+    body_clear : (H, n) bool, success with the body clear of the ground over ``[0, T]``.
+    states_sha256 : hash of the initial states (pairs two evaluations).
+    t_fall_half, fell_half, success_half : the same at ``dt / 2`` (``dt_check``), else None.
+    confidence : coverage of the reported intervals.
+    threads : threads used (0: all cores).
+    wall_time : seconds spent simulating.
+    """
+
+    controller: dict[str, Any]
+    model: dict[str, Any]
+    dt: float
+    horizons: tuple[float, ...]
+    t_fall: np.ndarray
+    fell: np.ndarray
+    cause: np.ndarray
+    min_body_height: np.ndarray
+    success: np.ndarray
+    body_clear: np.ndarray
+    states_sha256: str
+    t_fall_half: np.ndarray | None = None
+    fell_half: np.ndarray | None = None
+    success_half: np.ndarray | None = None
+    confidence: float = 0.95
+    threads: int = 0
+    wall_time: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return int(self.t_fall.shape[0])
+
+    @property
+    def horizon(self) -> float:
+        """The headline horizon [s]."""
+        return self.horizons[0]
+
+    @property
+    def max_horizon(self) -> float:
+        return max(self.horizons)
+
+    def index(self, horizon: float | None = None) -> int:
+        """Row of ``horizon`` in the (H, n) arrays (default: the headline)."""
+        if horizon is None:
+            return 0
+        for i, h in enumerate(self.horizons):
+            if math.isclose(h, horizon, rel_tol=1e-12, abs_tol=1e-12):
+                return i
+        raise ValueError(f"horizon={horizon!r} was not evaluated; evaluated: {list(self.horizons)}")
+
+    def successes(self, horizon: float | None = None) -> int:
+        return int(np.count_nonzero(self.success[self.index(horizon)]))
+
+    def flips(self, horizon: float | None = None) -> int | None:
+        """Starts whose outcome at ``horizon`` changes when dt is halved (None: not checked)."""
+        if self.success_half is None:
+            return None
+        i = self.index(horizon)
+        return int(np.count_nonzero(self.success[i] != self.success_half[i]))
+
+    def survival(self, times: np.ndarray) -> np.ndarray:
+        """Survival ``S(t)`` at ``times`` (K,) [s], up to the longest horizon; returns (K,)."""
+        grid = np.asarray(times, dtype=np.float64)
+        if grid.size and grid.max() > self.max_horizon * (1 + 1e-12):
+            raise ValueError(
+                f"times reach {grid.max()} s, beyond the simulated horizon {self.max_horizon} s"
+            )
+        return survival_curve(self.t_fall, self.fell, grid)
+
+    def summary(self, horizon: float | None = None) -> dict[str, Any]:
+        """The figures of metric.md §3 at one horizon (default: the headline)."""
+        i = self.index(horizon)
+        T = self.horizons[i]
+        n = self.n
+        k = int(np.count_nonzero(self.success[i]))
+        lo, hi = wilson_interval(k, n, confidence=self.confidence)
+        k_clear = int(np.count_nonzero(self.body_clear[i]))
+        c_lo, c_hi = wilson_interval(k_clear, n, confidence=self.confidence)
+        failed = ~self.success[i]
+        causes = {
+            name: int(np.count_nonzero(failed & (self.cause == code)))
+            for code, name in enumerate(CAUSE_NAMES)
+            if code != CAUSE_NONE
+        }
+        out: dict[str, Any] = {
+            "horizon": T,
+            "n": n,
+            "successes": k,
+            "ros": k / n,
+            "ros_ci_low": lo,
+            "ros_ci_high": hi,
+            "area": k / n * START_AREA,
+            "area_ci_low": lo * START_AREA,
+            "area_ci_high": hi * START_AREA,
+            "rmst": rmst(self.t_fall, T),
+            "body_clear_successes": k_clear,
+            "body_clear_ros": k_clear / n,
+            "body_clear_ci_low": c_lo,
+            "body_clear_ci_high": c_hi,
+            "failures": int(np.count_nonzero(failed)),
+            "failures_by_cause": causes,
+        }
+        flips = self.flips(T)
+        if flips is not None:
+            out["dt_flips"] = flips
+            out["dt_flip_fraction"] = flips / n
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary: the headline figures at the top, then every horizon."""
+        head = self.summary()
+        out: dict[str, Any] = dict(head)
+        out.update(
+            {
+                "confidence": self.confidence,
+                "start_area": START_AREA,
+                "horizons": list(self.horizons),
+                "by_horizon": [self.summary(T) for T in self.horizons],
+                "dt": self.dt,
+                "dt_check": None
+                if self.success_half is None
+                else {
+                    "dt_half": self.dt / 2,
+                    "flips": [self.flips(T) for T in self.horizons],
+                    "flip_fraction": [(self.flips(T) or 0) / self.n for T in self.horizons],
+                },
+                "controller": self.controller,
+                "model": self.model,
+                "states_sha256": self.states_sha256,
+                "threads": self.threads,
+                "wall_time_s": self.wall_time,
+            }
+        )
+        return out
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Per-start arrays for ``results.npz``."""
+        out = {
+            "horizons": np.asarray(self.horizons, dtype=np.float64),
+            "t_fall": self.t_fall,
+            "fell": self.fell,
+            "cause": self.cause,
+            "min_body_height": self.min_body_height,
+            "success": self.success,
+            "body_clear": self.body_clear,
+        }
+        if self.success_half is not None:
+            assert self.t_fall_half is not None and self.fell_half is not None
+            out.update(
+                t_fall_half=self.t_fall_half,
+                fell_half=self.fell_half,
+                success_half=self.success_half,
+            )
+        return out
+
+
+def _check_horizons(horizons: Sequence[float], dt: float) -> tuple[float, ...]:
+    if len(horizons) == 0:
+        raise ValueError("horizons=() must name at least one horizon [s]")
+    out: list[float] = []
+    for h in horizons:
+        T = float(h)
+        if not (math.isfinite(T) and T > 0):
+            raise ValueError(f"horizon={h!r} must be a positive number of seconds")
+        horizon_steps(T, dt)  # raises unless T is a whole number of steps
+        if not any(math.isclose(T, u, rel_tol=1e-12) for u in out):
+            out.append(T)
+    return tuple(out)
+
+
+def _simulate_chunked(
+    states: np.ndarray,
+    controller: Controller,
+    *,
+    model: ModelParams,
+    dt: float,
+    horizon: float,
+    threads: int,
+    chunk_size: int,
+    progress: ProgressCallback | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    n = states.shape[0]
+    t_fall = np.empty(n)
+    fell = np.empty(n, dtype=np.bool_)
+    cause = np.empty(n, dtype=np.int8)
+    clear = np.empty(n)
+    for lo in range(0, n, chunk_size):
+        hi = min(n, lo + chunk_size)
+        res = simulate(
+            states[lo:hi], controller, model=model, dt=dt, horizon=horizon, threads=threads
+        )
+        t_fall[lo:hi] = res.t_fall
+        fell[lo:hi] = res.fell
+        cause[lo:hi] = res.cause
+        clear[lo:hi] = res.min_body_height
+        if progress is not None:
+            progress(hi - lo)
+    return t_fall, fell, cause, clear
+
+
+def _success(
+    t_fall: np.ndarray, fell: np.ndarray, horizons: tuple[float, ...], dt: float
+) -> np.ndarray:
+    # Compare with the horizon as the simulator forms it (a whole number of steps times dt), so
+    # the longest horizon's successes are exactly the starts that did not fall.
+    rows = [~fell | (t_fall > horizon_steps(T, dt) * dt) for T in horizons]
+    return np.stack(rows).astype(np.bool_)
+
+
+def evaluate_controller(
+    controller: Controller,
+    states: np.ndarray,
+    *,
+    model: ModelParams | None = None,
+    dt: float = 1e-4,
+    horizons: Sequence[float] = (5.0,),
+    threads: int = 0,
+    progress: ProgressCallback | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
+    dt_check: bool = False,
+    confidence: float = 0.95,
+) -> Evaluation:
+    """Simulate ``controller`` from every start and measure ROS@T (metric.md §2-§3).
+
+    Parameters
+    ----------
+    controller : the controller (one weight vector for a network).
+    states : (n, 12) initial states.
+    model : plant parameters (default: the ``tedrake`` preset).
+    dt : RK4 step [s]; every horizon must be a whole number of steps.
+    horizons : horizons T [s]; the first is the headline, the longest is simulated once.
+    threads : 0 uses every core, 1 runs serially (results are bit-identical).
+    progress : called with the number of simulations finished after each chunk (in all ``n``,
+        or ``2 n`` with ``dt_check``).
+    chunk_size : starts per chunk.
+    dt_check : also simulate at ``dt / 2`` and record the outcomes, for the flip fraction.
+    confidence : coverage of the Wilson intervals.
+
+    Returns
+    -------
+    :class:`Evaluation`.
+    """
+    model = model if model is not None else ModelParams()
+    X = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+    if X.ndim != 2 or X.shape[1] != N_STATE or X.shape[0] == 0:
+        raise ValueError(f"states has shape {X.shape}; expected (n, {N_STATE}) with n >= 1")
+    if controller.population_size != 1:
+        raise ValueError(
+            f"controller has a population of {controller.population_size} weight vectors; "
+            "evaluate one at a time"
+        )
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise ValueError(f"chunk_size={chunk_size!r} must be a positive integer")
+    hs = _check_horizons(horizons, dt)
+    t_max = max(hs)
+
+    start = time.perf_counter()
+    t_fall, fell, cause, clear = _simulate_chunked(
+        X, controller, model=model, dt=dt, horizon=t_max, threads=threads, chunk_size=chunk_size,
+        progress=progress,
+    )  # fmt: skip
+    success = _success(t_fall, fell, hs, dt)
+
+    body_clear = success & (clear > 0.0)[None, :]
+    for i, T in enumerate(hs):
+        # Successes whose body touched the ground somewhere in the longer run: did it happen
+        # before T?  Simulate those again to T.
+        redo = np.flatnonzero(success[i] & ~(clear > 0.0))
+        if redo.size and horizon_steps(T, dt) < horizon_steps(t_max, dt):
+            res = simulate(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads)
+            body_clear[i, redo] = ~res.fell & (res.min_body_height > 0.0)
+
+    t_half = fell_half = success_half = None
+    if dt_check:
+        t_half, fell_half, _, _ = _simulate_chunked(
+            X, controller, model=model, dt=dt / 2, horizon=t_max, threads=threads,
+            chunk_size=chunk_size, progress=progress,
+        )  # fmt: skip
+        success_half = _success(t_half, fell_half, hs, dt / 2)
+    wall = time.perf_counter() - start
+
+    return Evaluation(
+        controller=controller.to_dict(),
+        model=model.to_dict(),
+        dt=float(dt),
+        horizons=hs,
+        t_fall=t_fall,
+        fell=fell,
+        cause=cause,
+        min_body_height=clear,
+        success=success,
+        body_clear=body_clear,
+        states_sha256=states_sha256(X),
+        t_fall_half=t_half,
+        fell_half=fell_half,
+        success_half=success_half,
+        confidence=confidence,
+        threads=threads,
+        wall_time=wall,
+    )
+
+
+def compare_evaluations(a: Evaluation, b: Evaluation, horizon: float | None = None) -> PairedTable:
+    """Paired 2x2 table (with exact McNemar p-value) of two evaluations on the same starts."""
+    if a.states_sha256 != b.states_sha256 or a.n != b.n:
+        raise ValueError(
+            "the two evaluations were run on different starts; a paired comparison needs the "
+            "same start set for both controllers"
+        )
+    T = a.horizons[a.index(horizon)]
+    return paired_table(a.success[a.index(T)], b.success[b.index(T)])

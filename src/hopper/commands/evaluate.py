@@ -1,0 +1,444 @@
+"""``hopper evaluate``: ROS@T of a controller on the frozen evaluation set (metric.md §1-§3).
+
+Without ``--starts``/``--n`` the starts are the frozen held-out set of metric.md §1 (its SHA-256
+is checked on load and printed).  The report: n, successes, ROS@T with its 95% Wilson interval,
+the same as an area in rad², the restricted mean survival time, the stricter body-clear
+success, failures by cause; ``--horizons`` adds longer horizons, ``--dt-check`` the fraction of
+outcomes that flip at dt/2, ``--compare`` a second controller with the paired table and the
+exact McNemar test.
+
+The helpers here (controller labels, start selection, progress bars) are shared with
+``hopper map`` and ``hopper report``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper.analysis.ros import (
+    Evaluation,
+    compare_evaluations,
+    evaluate_controller,
+    json_ready,
+    states_sha256,
+)
+from hopper.commands.common import (
+    CLIError,
+    add_controller_options,
+    add_model_options,
+    model_from_args,
+    positive_float,
+    resolve_controller,
+    warn,
+)
+from hopper.controllers import CONTROLLER_NAMES, Controller
+from hopper.evalset import load_eval_set
+from hopper.initial_conditions import sample_starts
+from hopper.integrate import horizon_steps
+from hopper.io import provenance, to_json, write_json, write_npz
+from hopper.params import ModelParams
+from hopper.starts import read_starts
+from hopper.weights import load_network_controller
+
+#: Default step for measurements: the accuracy reference of model.md §9.
+DEFAULT_DT = 1e-4
+
+
+# --------------------------------------------------------------------------- controllers
+
+
+@dataclass(frozen=True, eq=False)
+class NamedController:
+    """A controller with the label a report shows and what identifies it."""
+
+    controller: Controller
+    label: str
+    weights: str | None = None
+    weights_sha256: str | None = None
+
+    def describe(self) -> dict[str, Any]:
+        d = self.controller.to_dict()
+        d["label"] = self.label
+        if self.weights is not None:
+            d["weights_file"] = self.weights
+            d["weights_sha256"] = self.weights_sha256
+        return d
+
+
+def _file_sha256(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def named_controller(name: str | None, weights: str | None) -> NamedController:
+    """``--controller`` / ``--weights`` as a labelled controller."""
+    controller = resolve_controller(name, weights)
+    if controller.name == "network" and weights is not None:
+        return NamedController(
+            controller, f"network:{Path(weights).stem}", weights, _file_sha256(weights)
+        )
+    return NamedController(controller, controller.name)
+
+
+def controller_from_spec(text: str, *, option: str) -> NamedController:
+    """A controller named by ``NAME`` or given by a weights file (``FILE.npz``, ``network:FILE``).
+
+    Used by ``--compare NAME_OR_FILE`` and ``hopper report --controllers``.
+    """
+    spec = text.strip()
+    path = spec.split(":", 1)[1] if spec.startswith("network:") else spec
+    if spec in CONTROLLER_NAMES:
+        return NamedController(resolve_controller(spec, None, option=option), spec)
+    if spec.startswith("network:") or path.endswith(".npz") or Path(path).is_file():
+        try:
+            controller = load_network_controller(path)
+        except ValueError as exc:
+            raise CLIError(option, text, str(exc)) from None
+        return NamedController(controller, f"network:{Path(path).stem}", path, _file_sha256(path))
+    raise CLIError(
+        option,
+        text,
+        f"allowed: a controller name ({', '.join(CONTROLLER_NAMES)}) "
+        "or a weights file FILE.npz (also written network:FILE.npz)",
+    )
+
+
+# --------------------------------------------------------------------------- starts
+
+
+@dataclass(frozen=True, eq=False)
+class StartSet:
+    """Initial states with a description of where they came from (for ``config.json``)."""
+
+    body_angle: np.ndarray
+    hip_angle: np.ndarray
+    states: np.ndarray
+    source: dict[str, Any]
+
+    @property
+    def n(self) -> int:
+        return int(self.states.shape[0])
+
+    @property
+    def title(self) -> str:
+        s = self.source
+        if s["source"] == "frozen evaluation set":
+            return (
+                f"frozen evaluation set v{s['version']} ({s['n']} starts, "
+                f"sha256 {s['sha256'][:12]}…)"
+            )
+        if s["source"] == "file":
+            return f"{s['file']} ({s['n']} starts, sha256 {s['sha256'][:12]}…)"
+        return f"{s['n']} random starts (seed {s['seed']})"
+
+
+def add_start_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("starts (default: the frozen evaluation set of 10,000 starts)")
+    g.add_argument(
+        "--starts", default=None, metavar="FILE",
+        help="start angles: .npz with 1-D arrays body_angle, hip_angle [rad], or .csv with "
+        "those columns",
+    )  # fmt: skip
+    g.add_argument(
+        "--n", type=int, default=None, help="draw N fresh starts from the paper's distribution"
+    )
+    g.add_argument("--seed", type=int, default=None, help="seed for --n (default: 0)")
+
+
+def starts_from_args(args: argparse.Namespace, model: ModelParams) -> StartSet:
+    if args.starts is not None and args.n is not None:
+        raise CLIError("--starts", args.starts, "give either --starts FILE or --n N, not both")
+    if args.seed is not None and args.n is None:
+        raise CLIError("--seed", args.seed, "only used with --n N (fresh random starts)")
+    if args.starts is not None:
+        try:
+            st = read_starts(args.starts, model)
+        except ValueError as exc:
+            raise CLIError("--starts", args.starts, str(exc)) from None
+        if st.n_hip_out_of_range:
+            warn(
+                f"{st.n_hip_out_of_range} of {st.n} starts have hip angles outside the paper's "
+                "range; the area in rad² assumes the paper's rectangle"
+            )
+        return StartSet(st.body_angle, st.hip_angle, st.states, st.describe())
+    if args.n is not None:
+        if args.n < 1:
+            raise CLIError("--n", args.n, "must be a positive number of starts")
+        seed = 0 if args.seed is None else args.seed
+        if seed < 0:
+            raise CLIError("--seed", seed, "must be a non-negative integer")
+        phi, alpha, states = sample_starts(args.n, np.random.default_rng(seed), model)
+        source = {
+            "source": "sampled",
+            "n": args.n,
+            "seed": seed,
+            "generator": "numpy.random.default_rng(seed); paper §5.3 distribution",
+            "sha256": states_sha256(states),
+        }
+        return StartSet(phi, alpha, states, source)
+    try:
+        es = load_eval_set(model)
+    except ValueError as exc:
+        raise CLIError("--starts", "(frozen evaluation set)", str(exc)) from None
+    return StartSet(es.body_angle, es.hip_angle, es.states, es.describe())
+
+
+# --------------------------------------------------------------------------- options
+
+
+def parse_horizons(text: str | None, option: str = "--horizons") -> tuple[float, ...]:
+    if text is None or not text.strip():
+        return ()
+    out = []
+    for part in text.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise CLIError(option, text, "must be comma-separated seconds, e.g. 5,10,20") from None
+        out.append(positive_float(option, v))
+    return tuple(out)
+
+
+def add_numerics_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--dt", type=float, default=DEFAULT_DT,
+        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference)",
+    )  # fmt: skip
+    p.add_argument(
+        "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
+    )
+
+
+def check_numerics(args: argparse.Namespace, horizons: tuple[float, ...]) -> None:
+    positive_float("--dt", args.dt)
+    if args.threads < 0:
+        raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
+    for T in horizons:
+        try:
+            horizon_steps(T, args.dt)
+        except ValueError:
+            raise CLIError(
+                "--dt", args.dt, f"horizon {T:g} s must be a whole number of steps"
+            ) from None
+
+
+@contextmanager
+def progress_bar(
+    total: int, *, enabled: bool, desc: str
+) -> Iterator[Callable[[int], object] | None]:
+    """A tqdm bar on stderr when it is a terminal and ``enabled``; else no callback."""
+    if not (enabled and sys.stderr.isatty()):
+        yield None
+        return
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=desc, unit="sim", file=sys.stderr, dynamic_ncols=True) as bar:
+        yield bar.update
+
+
+# --------------------------------------------------------------------------- text output
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}%"
+
+
+def format_evaluation(label: str, ev: Evaluation) -> list[str]:
+    """Human-readable table of an evaluation, one line per horizon."""
+    lines = [
+        f"{label}:",
+        f"  {'T [s]':>6}  {'succ':>6}  {'ROS@T [95% Wilson]':<28}  {'area [rad²]':<21}  "
+        f"{'RMST [s]':>8}  {'body clear':>10}",
+    ]
+    for T in ev.horizons:
+        s = ev.summary(T)
+        lines.append(
+            f"  {T:>6g}  {s['successes']:>6d}  {_pct(s['ros']):>7} "
+            f"[{_pct(s['ros_ci_low'])}, {_pct(s['ros_ci_high'])}]".ljust(47)
+            + f"  {s['area']:.3f} [{s['area_ci_low']:.3f}, {s['area_ci_high']:.3f}]"
+            + f"  {s['rmst']:>8.4f}  {_pct(s['body_clear_ros']):>10}"
+        )
+    head = ev.summary()
+    causes = ", ".join(f"{k} {v}" for k, v in head["failures_by_cause"].items())
+    lines.append(f"  falls by T = {ev.horizon:g} s: {head['failures']} ({causes})")
+    if ev.success_half is not None:
+        flips = ", ".join(
+            f"T={T:g}s {ev.flips(T)} ({_pct((ev.flips(T) or 0) / ev.n)})" for T in ev.horizons
+        )
+        lines.append(f"  outcome flips at dt/2 = {ev.dt / 2:g} s: {flips}")
+    lines.append(f"  wall time {ev.wall_time:.1f} s")
+    return lines
+
+
+def paired_dicts(a: Evaluation, b: Evaluation) -> list[dict[str, Any]]:
+    out = []
+    for T in a.horizons:
+        d = compare_evaluations(a, b, T).to_dict()
+        d["horizon"] = T
+        out.append(d)
+    return out
+
+
+def format_paired(label_a: str, label_b: str, paired: list[dict[str, Any]]) -> list[str]:
+    lines = [f"paired ({label_a} = A, {label_b} = B):"]
+    for d in paired:
+        lines.append(
+            f"  T={d['horizon']:g} s: both {d['both']}, only A {d['only_a']}, only B "
+            f"{d['only_b']}, neither {d['neither']}; exact McNemar p = {d['mcnemar_p']:.3g}"
+        )
+    return lines
+
+
+# --------------------------------------------------------------------------- command
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "evaluate",
+        help="ROS@T of a controller on the frozen evaluation set",
+        description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
+    )
+    add_controller_options(p)
+    p.add_argument(
+        "--compare", default=None, metavar="NAME_OR_FILE",
+        help="second controller on the same starts: a name or a weights file (.npz)",
+    )  # fmt: skip
+    add_start_options(p)
+    p.add_argument("--horizon", type=float, default=5.0, help="headline horizon T [s] (default 5)")
+    p.add_argument(
+        "--horizons", default=None, metavar="T1,T2,...",
+        help="further horizons [s], e.g. 5,10,20 (adds the survival curve to --out)",
+    )  # fmt: skip
+    p.add_argument("--dt-check", action="store_true", help="rerun at dt/2; report outcome flips")
+    add_numerics_options(p)
+    add_model_options(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object, no progress bar")
+    p.add_argument(
+        "--out", default=None, metavar="DIR",
+        help="also write results.npz (per start), config.json, summary.json, survival.png",
+    )  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def _horizons(args: argparse.Namespace) -> tuple[float, ...]:
+    head = positive_float("--horizon", args.horizon)
+    hs = [head]
+    for T in parse_horizons(args.horizons):
+        if not any(math.isclose(T, u) for u in hs):
+            hs.append(T)
+    return tuple(hs)
+
+
+def write_evaluation(
+    directory: Path,
+    evaluations: list[tuple[NamedController, Evaluation]],
+    starts: StartSet,
+    summary: dict[str, Any],
+    extra_config: dict[str, Any] | None = None,
+) -> None:
+    """Write ``results.npz`` (per start; B's arrays end in ``_b``), config and summary JSON."""
+    arrays: dict[str, np.ndarray] = {
+        "body_angle": starts.body_angle,
+        "hip_angle": starts.hip_angle,
+    }
+    for k, (_, ev) in enumerate(evaluations):
+        suffix = "" if k == 0 else "_b" if k == 1 else f"_{k}"
+        for name, value in ev.arrays().items():
+            arrays[name + suffix] = value
+    first = evaluations[0][1]
+    # A survival curve at 10 ms resolution up to the longest horizon, ready to plot.
+    times = np.linspace(0.0, first.max_horizon, int(round(first.max_horizon * 100)) + 1)
+    arrays["survival_times"] = times
+    for k, (_, ev) in enumerate(evaluations):
+        suffix = "" if k == 0 else "_b" if k == 1 else f"_{k}"
+        arrays["survival" + suffix] = ev.survival(times)
+    config: dict[str, Any] = {
+        "command": "evaluate",
+        "controllers": [nc.describe() for nc, _ in evaluations],
+        "model": first.model,
+        "integrator": "RK4, fixed step",
+        "dt": first.dt,
+        "horizons": list(first.horizons),
+        "dt_check": first.success_half is not None,
+        "threads": first.threads,
+        "starts": starts.source,
+        "states_sha256": first.states_sha256,
+        "confidence": first.confidence,
+        "provenance": provenance(),
+    }
+    if extra_config:
+        config.update(extra_config)
+    config = json_ready(config)
+    arrays["config"] = np.array(to_json(config, indent=None))
+    write_npz(directory / "results.npz", **arrays)
+    write_json(directory / "config.json", config)
+    write_json(directory / "summary.json", json_ready(summary))
+
+
+def run(args: argparse.Namespace) -> int:
+    model = model_from_args(args)
+    a = named_controller(args.controller, args.weights)
+    b = controller_from_spec(args.compare, option="--compare") if args.compare else None
+    horizons = _horizons(args)
+    check_numerics(args, horizons)
+    starts = starts_from_args(args, model)
+
+    controllers = [a] if b is None else [a, b]
+    total = starts.n * len(controllers) * (2 if args.dt_check else 1)
+    evaluations: list[tuple[NamedController, Evaluation]] = []
+    with progress_bar(total, enabled=not args.json, desc="evaluate") as progress:
+        for nc in controllers:
+            ev = evaluate_controller(
+                nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
+                threads=args.threads, progress=progress, dt_check=args.dt_check,
+            )  # fmt: skip
+            evaluations.append((nc, ev))
+
+    ev_a = evaluations[0][1]
+    summary = ev_a.to_dict()
+    summary["label"] = a.label
+    summary["controller"] = a.describe()
+    summary["starts"] = starts.source
+    paired = None
+    if b is not None:
+        ev_b = evaluations[1][1]
+        summary["compare"] = {**ev_b.to_dict(), "label": b.label, "controller": b.describe()}
+        paired = paired_dicts(ev_a, ev_b)
+        summary["paired"] = paired
+    # S(t) every 0.25 s up to the longest horizon (metric.md §3); finer in results.npz.
+    t_max = ev_a.max_horizon
+    times = np.linspace(0.0, t_max, int(round(t_max * 4)) + 1)
+    summary["survival"] = {
+        "times": times.tolist(),
+        **{nc.label: ev.survival(times).tolist() for nc, ev in evaluations},
+    }
+    if args.out:
+        out = Path(args.out)
+        write_evaluation(out, evaluations, starts, summary)
+        from hopper.viz.maps import save_figure
+        from hopper.viz.survival import plot_survival
+
+        fine = np.linspace(0.0, t_max, int(round(t_max * 100)) + 1)
+        curves = [(nc.label, fine, ev.survival(fine)) for nc, ev in evaluations]
+        save_figure(plot_survival(curves, horizons=ev_a.horizons), out / "survival.png")
+
+    if args.json:
+        print(to_json(json_ready(summary), indent=None))
+        return 0
+    print(f"hopper evaluate: {starts.title}; dt {args.dt:g} s; preset {args.preset}")
+    for nc, ev in evaluations:
+        print("\n".join(format_evaluation(nc.label, ev)))
+    if paired is not None and b is not None:
+        print("\n".join(format_paired(a.label, b.label, paired)))
+    if args.out:
+        print(f"wrote {Path(args.out) / 'results.npz'}, config.json, summary.json, survival.png")
+    return 0

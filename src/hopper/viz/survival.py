@@ -1,0 +1,63 @@
+"""Survival curves ``S(t)``: the fraction of starts still balancing at time t (metric.md §3).
+
+Surviving 5 s is not asymptotic stability (the paper, §7); the curve up to 20 s shows how much of
+the ROS@5s region keeps balancing.  Reads curves computed by
+:func:`hopper.analysis.stats.survival_curve`; nothing simulates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+#: Line styles cycled over controllers, so curves stay distinct in grayscale print.
+_STYLES = ("-", "--", "-.", ":")
+
+
+def plot_survival(
+    curves: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    *,
+    ax: Axes | None = None,
+    horizons: Sequence[float] = (),
+    log_scale: bool = False,
+    title: str | None = "Survival of random drops",
+) -> Figure:
+    """Draw ``S(t)`` for each ``(label, times (K,) [s], S (K,))``; returns the figure.
+
+    ``horizons`` get vertical guide lines (e.g. 5, 10, 20 s); ``log_scale`` draws S on a log axis,
+    which separates the small surviving fractions.
+    """
+    if not curves:
+        raise ValueError("curves is empty; give at least one (label, times, S) triple")
+    if ax is None:
+        fig = Figure(figsize=(7.0, 4.2), layout="constrained")
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
+    else:
+        fig = ax.get_figure()  # type: ignore[assignment]
+    t_end = 0.0
+    for k, (label, times, s) in enumerate(curves):
+        t = np.asarray(times, dtype=np.float64)
+        v = np.asarray(s, dtype=np.float64)
+        if t.shape != v.shape or t.ndim != 1:
+            raise ValueError(f"curve {label!r}: times {t.shape} and S {v.shape} must be equal 1-D")
+        ax.step(t, v, where="post", linestyle=_STYLES[k % len(_STYLES)], linewidth=1.4, label=label)
+        t_end = max(t_end, float(t.max()) if t.size else 0.0)
+    for h in horizons:
+        ax.axvline(h, color="0.6", linewidth=0.8, linestyle=":", zorder=0)
+    ax.set_xlim(0.0, t_end if t_end > 0 else 1.0)
+    if log_scale:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(0.0, 1.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("S(t): fraction of starts still up")
+    ax.grid(True, color="0.9", linewidth=0.6)
+    ax.legend(frameon=False)
+    if title:
+        ax.set_title(title, fontsize="medium")
+    return fig
