@@ -165,33 +165,35 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     f4 = tau + M * g * r2 * sp - M * r * r2 * td2 * sd - 2.0 * M * r2 * rt * cd
     f5 = F_K - M * g * ct + M * r2 * pd2 * cd + M * r * td2
 
-    # Unrolled Cholesky D = L L^T (L21 = 0 because D12 = 0).
-    L11 = math.sqrt(D11)
-    L31 = D13 / L11
-    L41 = D14 / L11
-    L51 = D15 / L11
-    L22 = math.sqrt(D22)
-    L32 = D23 / L22
-    L42 = D24 / L22
-    L52 = D25 / L22
-    L33 = math.sqrt(D33 - L31 * L31 - L32 * L32)
-    L43 = (D34 - L41 * L31 - L42 * L32) / L33
-    L53 = (0.0 - L51 * L31 - L52 * L32) / L33
-    L44 = math.sqrt(D44 - L41 * L41 - L42 * L42 - L43 * L43)
-    L54 = (D45 - L51 * L41 - L52 * L42 - L53 * L43) / L44
-    L55 = math.sqrt(D55 - L51 * L51 - L52 * L52 - L53 * L53 - L54 * L54)
+    # Unrolled Cholesky D = L L^T (L21 = 0 because D12 = 0).  The diagonal is kept as
+    # reciprocals, so the factorisation and both substitutions need three divisions, not twenty;
+    # L11 = L22 = sqrt(M + m) do not depend on the state.
+    i11 = 1.0 / math.sqrt(D11)
+    i22 = 1.0 / math.sqrt(D22)
+    L31 = D13 * i11
+    L41 = D14 * i11
+    L51 = D15 * i11
+    L32 = D23 * i22
+    L42 = D24 * i22
+    L52 = D25 * i22
+    i33 = 1.0 / math.sqrt(D33 - L31 * L31 - L32 * L32)
+    L43 = (D34 - L41 * L31 - L42 * L32) * i33
+    L53 = (0.0 - L51 * L31 - L52 * L32) * i33
+    i44 = 1.0 / math.sqrt(D44 - L41 * L41 - L42 * L42 - L43 * L43)
+    L54 = (D45 - L51 * L41 - L52 * L42 - L53 * L43) * i44
+    i55 = 1.0 / math.sqrt(D55 - L51 * L51 - L52 * L52 - L53 * L53 - L54 * L54)
     # Forward substitution L y = f.
-    y1 = f1 / L11
-    y2 = f2 / L22
-    y3 = (f3 - L31 * y1 - L32 * y2) / L33
-    y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) / L44
-    y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) / L55
+    y1 = f1 * i11
+    y2 = f2 * i22
+    y3 = (f3 - L31 * y1 - L32 * y2) * i33
+    y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) * i44
+    y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) * i55
     # Back substitution L^T q_ddot = y.
-    q5 = y5 / L55
-    q4 = (y4 - L54 * q5) / L44
-    q3 = (y3 - L43 * q4 - L53 * q5) / L33
-    q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) / L22
-    q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) / L11
+    q5 = y5 * i55
+    q4 = (y4 - L54 * q5) * i44
+    q3 = (y3 - L43 * q4 - L53 * q5) * i33
+    q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) * i22
+    q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) * i11
 
     out[0] = x_ft_dot
     out[1] = y_ft_dot
