@@ -166,7 +166,7 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     f5 = F_K - M * g * ct + M * r2 * pd2 * cd + M * r * td2
 
     # Unrolled Cholesky D = L L^T (L21 = 0 because D12 = 0).  The diagonal is kept as
-    # reciprocals, so the factorisation and both substitutions need three divisions, not twenty;
+    # reciprocals, so the factorisation and both substitutions need five divisions, not twenty;
     # L11 = L22 = sqrt(M + m) do not depend on the state.
     i11 = 1.0 / math.sqrt(D11)
     i22 = 1.0 / math.sqrt(D22)
