@@ -1,0 +1,172 @@
+"""``hopper train``: learn a network controller with the paper's recipe (Tedrake & Seung §5).
+
+    hopper train --config configs/paper.toml --out out/run1
+    hopper train --config configs/smoke.toml --set line_search.n_directions=4 --out out/s
+    hopper train --out out/run1 --resume        # continue after a kill or Ctrl-C
+
+The configuration (every key, see :mod:`hopper.config`) is checked in full before anything is
+simulated.  ``--seed``, ``--workers`` and ``--backend`` are shorthands for ``--set run.seed=...``
+etc.  ``--resume`` reads the configuration saved in the run directory; a ``--config``/``--set``
+given with it must agree with it, except for the keys that only change how the run executes
+(backend, workers, checkpoint interval) and the wall-time budgets (``TrainConfig.RESUME_KEYS``;
+the changes are noted in ``config.json``).  Ctrl-C writes a checkpoint and exits (status 130).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+from hopper.commands.common import CLIError
+
+_DESCRIPTION = textwrap.fill(
+    "Learn a network controller with the recipe of Tedrake & Seung 2002 §5: pretrain to "
+    "imitate Raibert's controller, then a line search and a loosely converged simplex at each "
+    "horizon T = 0.5 : 0.25 : 4.75, then a simplex at T = 5 forced to converge. Writes a run "
+    "directory with the resolved configuration, a JSON-lines log, checkpoints, the best "
+    "weights, a learning curve and a report of ROS@5s against Raibert's controller.",
+    width=78,
+)
+_EPILOG = """examples:
+  hopper train --config configs/paper.toml --out out/run1
+  hopper train --config configs/smoke.toml --set line_search.n_directions=4 --out out/s
+  hopper train --out out/run1 --resume      # after a kill or Ctrl-C: the same result
+"""
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="learn a network controller (paper §5 recipe), resumable",
+        description=_DESCRIPTION,
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--config", default=None, help="TOML configuration file (default: built-in)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one key, e.g. --set line_search.n_directions=10 (repeatable)",
+    )
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--workers", type=int, default=None, help="workers (0: one per core)")
+    p.add_argument("--seed", type=int, default=None, help="root seed of the run")
+    p.add_argument(
+        "--backend",
+        default=None,
+        help="evaluation backend: serial, threads or process (default: the configuration's)",
+    )
+    p.add_argument(
+        "--progress",
+        choices=("auto", "always", "never"),
+        default="auto",
+        help="progress bars on stderr (auto: when stderr is a terminal)",
+    )
+    p.set_defaults(func=run)
+
+
+def _cli_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
+    from hopper.config import ConfigError, TrainConfig, apply_overrides, load_config
+
+    top: dict[str, Any] = {}
+    if args.seed is not None:
+        top["run.seed"] = args.seed
+    if args.workers is not None:
+        top["run.workers"] = args.workers
+    if args.backend is not None:
+        top["run.backend"] = args.backend
+    try:
+        if base is not None and args.config is None:
+            from hopper.config import toml_value
+
+            data = apply_overrides(base, [f"{k}={toml_value(v)}" for k, v in top.items()])
+            return TrainConfig.from_dict(apply_overrides(data, args.overrides))
+        return load_config(args.config, args.overrides, **top)
+    except ConfigError as exc:
+        option = "--config" if exc.key == "--config" else f"config key {exc.key}"
+        raise CLIError(option, repr(exc.value), exc.allowed) from None
+
+
+def _record_resume(out: Path, old: Any, new: Any) -> None:
+    """Note in ``config.json`` which keys a resumed session changed (wall-time budgets etc.)."""
+    from hopper.config import diff_keys
+    from hopper.io import read_json, write_json
+
+    keys = diff_keys(old, new)
+    if not keys:
+        return
+    doc = read_json(out / "config.json")
+    o, n = old.to_dict(), new.to_dict()
+    changes = {}
+    for k in keys:
+        sec, name = k.split(".", 1)
+        changes[k] = [o[sec].get(name), n[sec].get(name)]
+    doc.setdefault("resumed_with", []).append(changes)
+    write_json(out / "config.json", doc)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hopper.config import ConfigError, TrainConfig, diff_keys
+    from hopper.io import read_json
+    from hopper.train import Trainer, TrainingInterrupted
+
+    out = Path(args.out)
+    saved: dict[str, Any] | None = None
+    if args.resume:
+        if not (out / "checkpoint" / "latest.json").exists():
+            raise CLIError("--resume", str(out), "no checkpoint in this run directory")
+        try:
+            saved = read_json(out / "config.json")["config"]
+            saved_cfg = TrainConfig.from_dict(saved)
+        except (ValueError, KeyError, TypeError) as exc:
+            raise CLIError(
+                "--resume", str(out), f"unreadable saved configuration ({exc})"
+            ) from None
+        cfg = _cli_config(args, saved)
+        changed = diff_keys(cfg, saved_cfg, ignore=TrainConfig.RESUME_KEYS)
+        if changed:
+            raise CLIError(
+                "--resume",
+                str(out),
+                f"the configuration differs from the saved one in {', '.join(changed)}; "
+                f"only {', '.join(TrainConfig.RESUME_KEYS)} may change",
+            )
+        _record_resume(out, saved_cfg, cfg)
+    else:
+        cfg = _cli_config(args, None)
+        if (out / "checkpoint" / "latest.json").exists():
+            raise CLIError(
+                "--out", str(out), "holds a run already; use --resume or another directory"
+            )
+    progress = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
+    trainer = Trainer(cfg, out, progress=progress)
+    print(
+        f"hopper train: {len(trainer.stages)} stages, {cfg.objective.n_starts} starts, "
+        f"backend {cfg.run.backend} ({cfg.run.workers or 'all'} workers) -> {out}",
+        file=sys.stderr,
+    )
+    try:
+        result = trainer.run(resume=args.resume)
+    except TrainingInterrupted as exc:
+        print(f"hopper train: {exc}; continue with --resume", file=sys.stderr)
+        return 130
+    except ConfigError as exc:
+        raise CLIError(f"config key {exc.key}", repr(exc.value), exc.allowed) from None
+    res = result.report["results"]
+    tr = result.report["training"]
+    parts = [f"{k} {v['ros']:.4f}" for k, v in res.items()]
+    print(
+        f"hopper train: done: {tr['simulations']} simulations in {tr['wall_seconds']:.0f} s; "
+        f"ROS@{result.report['eval']['horizon']:g}s on {res['raibert']['n']} eval starts: "
+        + ", ".join(parts),
+        file=sys.stderr,
+    )
+    print(str(out / "report.md"))
+    return 0

@@ -1,0 +1,277 @@
+"""``hopper train``: the smoke recipe end to end, exact resume after a kill or Ctrl-C, budgets,
+configuration errors rejected before any simulation."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hopper.cli import main
+from hopper.config import TrainConfig, load_config
+from hopper.train import plan_stages
+from hopper.weights import load_weights
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = str(ROOT / "configs" / "smoke.toml")
+PAPER = str(ROOT / "configs" / "paper.toml")
+
+# A smaller network (9-2-2, 26 parameters), shorter horizons and a short report keep the
+# resume tests cheap; every stage of the recipe still runs.
+TINY = [
+    "--set", "network.n_hidden=2",
+    "--set", "schedule.horizon_start=0.25",
+    "--set", "schedule.horizon_stop=0.5",
+    "--set", "schedule.final_horizon=0.5",
+    "--set", "pretrain.horizon=0.5",
+    "--set", "pretrain.max_iter=30",
+    "--set", "eval.n=5",
+    "--set", "eval.horizon=1.0",
+    "--set", "simplex_loose.max_iterations=10",
+    "--set", "simplex_strict.max_iterations=40",
+]  # fmt: skip
+# Keys whose values are wall-clock readings: the only ones allowed to differ after a resume.
+CLOCK_KEYS = {"wall_seconds", "stage_seconds", "seconds"}
+
+
+def _records(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def _without_clock(rec: dict) -> dict:
+    out = {}
+    for k, v in rec.items():
+        if k in CLOCK_KEYS:
+            continue
+        out[k] = _without_clock(v) if isinstance(v, dict) else v
+    return out
+
+
+def _latest(out: Path) -> dict | None:
+    try:
+        ptr = json.loads((out / "checkpoint" / "latest.json").read_text())
+        return {
+            "number": ptr["number"],
+            **json.loads((out / "checkpoint" / ptr["dir"] / "state.json").read_text()),
+        }
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _hopper(*args: str) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "hopper", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+
+
+def _wait_for(out: Path, proc: subprocess.Popen[str], ok, timeout: float = 60.0) -> dict:  # type: ignore[no-untyped-def]
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        st = _latest(out)
+        if st is not None and ok(st):
+            return st
+        if proc.poll() is not None:
+            raise AssertionError(
+                f"the run ended before the checkpoint appeared: {proc.communicate()}"
+            )
+        time.sleep(0.002)
+    proc.kill()
+    raise AssertionError("no suitable checkpoint appeared in time")
+
+
+def test_smoke_configuration_trains_end_to_end(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "smoke"
+    assert main(["train", "--config", SMOKE, "--out", str(out)]) == 0
+    assert capsys.readouterr().out.strip().endswith("report.md")
+    files = ("config.json", "starts.npz", "log.jsonl", "best.npz", "pretrained.npz")
+    files += ("learned.npz", "learning_curve.png", "report.md", "report.json", "eval.npz")
+    for name in files:
+        assert (out / name).exists(), name
+    cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text())["config"])
+    assert cfg == load_config(SMOKE)
+    report = json.loads((out / "report.json").read_text())
+    assert set(report["results"]) == {"raibert", "pretrained", "learned"}
+    n_eval = cfg.eval.n
+    for r in report["results"].values():
+        assert r["n"] == n_eval and 0 <= r["successes"] <= n_eval
+    # The log: every batch line carries the required fields; counters only grow; the reward is
+    # within its bounds 0 <= R <= |X0| T; simulations = candidates x starts.
+    batches = [r for r in _records(out / "log.jsonl") if r["event"] == "batch"]
+    assert batches
+    prev = 0
+    for r in batches:
+        for key in (
+            "stage",
+            "horizon",
+            "candidates",
+            "simulations",
+            "best_reward",
+            "mean_reward",
+            "wall_seconds",
+        ):
+            assert key in r
+        assert r["simulations"] == r["candidates"] * cfg.objective.n_starts
+        assert r["simulations"] > prev
+        prev = r["simulations"]
+        assert 0.0 <= r["mean_reward"] <= r["best_reward"] + 1e-12 <= r["max_reward"] + 1e-9
+    kinds = [s["stage"] for s in report["training"]["stages"]]
+    assert kinds == [s.kind for s in plan_stages(cfg)]
+    assert kinds == [
+        "pretrain",
+        "line_search",
+        "simplex_loose",
+        "line_search",
+        "simplex_loose",
+        "simplex_strict",
+    ]
+    # The learned weights are a loadable network of the configured shape, evaluated in the report.
+    w, spec, meta = load_weights(out / "learned.npz")
+    assert spec == cfg.spec() and w.shape == (302,)
+    assert meta["training"]["best"]["kind"] == "simplex_strict"
+    # The pretrained network's imitation error went down (paper §5.1).
+    pre = report["training"]["pretrain"]
+    assert pre["mse_after"] < pre["mse_before"]
+
+
+def test_resume_after_kill_and_ctrl_c_equals_uninterrupted(tmp_path: Path) -> None:
+    base = ["train", "--config", SMOKE, *TINY]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main([*base, "--backend", "serial", "--out", str(a)]) == 0
+
+    # 1. Killed (SIGKILL) right after its first mid-stage checkpoint.
+    p = _hopper(
+        *base, "--backend", "serial", "--set", "run.checkpoint_seconds=0.001", "--out", str(b)
+    )
+    _wait_for(b, p, lambda st: st["has_optimizer"] and st["counters"]["stage_batches"] >= 1)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=30)
+    killed_at = _latest(b)
+    assert killed_at is not None and not (b / "report.json").exists()
+    assert not killed_at["counters"]["finished"]
+
+    # 2. Resumed on the process pool, then interrupted with Ctrl-C (SIGINT) mid-run.
+    p = _hopper(*base, "--resume", "--backend", "process", "--workers", "1",
+                "--set", "run.checkpoint_seconds=0.001", "--out", str(b))  # fmt: skip
+    _wait_for(b, p, lambda st: st["number"] > killed_at["number"] + 2 and st["has_optimizer"])
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "checkpoint saved" in err and "--resume" in err
+    assert _latest(b)["why"] == "interrupt"  # type: ignore[index]
+    assert not (b / "report.json").exists()
+
+    # 3. Resumed to the end, in this process.
+    assert main([*base, "--resume", "--backend", "serial", "--out", str(b)]) == 0
+
+    for name in ("best.npz", "learned.npz", "pretrained.npz"):
+        wa, _, _ = load_weights(a / name)
+        wb, _, _ = load_weights(b / name)
+        assert np.array_equal(wa, wb), name
+    # The whole log, line for line, but for the clock.
+    ra = [_without_clock(r) for r in _records(a / "log.jsonl")]
+    rb = [_without_clock(r) for r in _records(b / "log.jsonl")]
+    assert ra == rb
+    ja = json.loads((a / "report.json").read_text())
+    jb = json.loads((b / "report.json").read_text())
+    assert ja["results"] == jb["results"]
+
+
+def test_budget_skips_the_remaining_stages(tmp_path: Path) -> None:
+    out = tmp_path / "budget"
+    args = ["train", "--config", SMOKE, *TINY, "--backend", "serial", "--out", str(out)]
+    args += ["--set", "budget.max_simulations=50", "--set", "line_search.n_directions=5"]
+    assert main(args) == 0
+    report = json.loads((out / "report.json").read_text())
+    stages = report["training"]["stages"]
+    assert report["training"]["budget_exhausted"] == "budget.max_simulations"
+    assert stages[1]["stop"] == {"budget": "budget.max_simulations"}
+    assert all("skipped" in s for s in stages[2:])
+    # Checked before each batch: at most one batch (9 candidates x 4 starts) past the limit.
+    assert 50 <= report["training"]["simulations"] <= 50 + 9 * 4
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("line_search.n_directions=0", "line_search.n_directions"),
+        ("line_search.no_such_key=1", "line_search.no_such_key"),
+        ("objective.n_starts=2.5", "objective.n_starts"),
+        ("objective.dt=-1e-3", "objective.dt"),
+        ("run.backend=dask", "run.backend"),
+        ("schedule.final_horizon=5.0001", "schedule.final_horizon"),
+        ("simplex_strict.xtol=-1", "simplex_strict.xtol"),
+        ("network.u0_range=[1.0]", "network.u0_range"),
+        ("nosection.key=1", "nosection"),
+    ],
+)
+def test_configuration_errors_name_the_key_before_any_simulation(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], override: str, key: str
+) -> None:
+    out = tmp_path / "never"
+    assert main(["train", "--config", SMOKE, "--set", override, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert key in err and err.count("\n") == 1
+    assert not out.exists()  # rejected before anything was written or simulated
+
+
+def test_weights_file_with_another_network_is_rejected(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hopper.controllers import NetworkSpec
+    from hopper.weights import save_weights
+
+    small = save_weights(tmp_path / "small.npz", np.zeros(38), NetworkSpec(n_hidden=3))
+    out = tmp_path / "never"
+    code = main(
+        ["train", "--config", SMOKE, "--set", f'pretrain.weights="{small}"', "--out", str(out)]
+    )
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "pretrain.weights" in err and "does not match" in err
+    assert not out.exists()
+
+
+def test_config_files_and_resume_rules(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    paper = load_config(PAPER)
+    # The paper's recipe (§5): 50 starts, T = 0.5 : 0.25 : 4.75 then 5, 75 directions.
+    assert paper.objective.n_starts == 50
+    assert paper.schedule.horizons() == [0.5 + 0.25 * i for i in range(18)]
+    assert paper.schedule.final_horizon == 5.0
+    assert paper.optimizer_settings("line_search").n_directions == 75
+    assert (
+        paper.optimizer_settings("simplex_strict").xtol
+        < paper.optimizer_settings("simplex_loose").xtol
+    )
+    assert len(plan_stages(paper)) == 1 + 2 * 18 + 1
+    # Resume needs a checkpoint; a fresh run refuses a used directory; a resumed run refuses a
+    # changed configuration (but may change how it executes).
+    out = tmp_path / "r"
+    assert main(["train", "--config", SMOKE, "--out", str(out), "--resume"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert main(["train", "--config", SMOKE, *TINY, "--set", "budget.max_simulations=1",
+                 "--set", "eval.n=1",
+                 "--backend", "serial", "--out", str(out)]) == 0  # fmt: skip
+    capsys.readouterr()
+    assert main(["train", "--config", SMOKE, "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train", "--out", str(out), "--resume", "--set", "objective.n_starts=9"]) == 2
+    assert "objective.n_starts" in capsys.readouterr().err
+    # Wall-time budgets may be extended on resume; the change is recorded.
+    assert main(["train", "--out", str(out), "--resume", "--set", "budget.max_seconds=100"]) == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["resumed_with"] == [{"budget.max_seconds": [0.0, 100.0]}]
