@@ -69,8 +69,8 @@ def test_make_backend_and_errors(task: Task) -> None:
     pool = make_backend("process", 0)
     assert isinstance(pool, ProcessPoolBackend) and pool.workers >= 1
     pool.close()
-    with pytest.raises(ValueError, match="backend='dask'"):
-        make_backend("dask")
+    with pytest.raises(ValueError, match="backend='gpu'"):
+        make_backend("gpu")
     with pytest.raises(ValueError, match="workers"):
         ProcessPoolBackend(workers=-1)
     with pytest.raises(ValueError, match="context"):

@@ -212,7 +212,7 @@ def test_budget_skips_the_remaining_stages(tmp_path: Path) -> None:
         ("line_search.no_such_key=1", "line_search.no_such_key"),
         ("objective.n_starts=2.5", "objective.n_starts"),
         ("objective.dt=-1e-3", "objective.dt"),
-        ("run.backend=dask", "run.backend"),
+        ("run.backend=gpu", "run.backend"),
         ("schedule.final_horizon=5.0001", "schedule.final_horizon"),
         ("simplex_strict.xtol=-1", "simplex_strict.xtol"),
         ("network.u0_range=[1.0]", "network.u0_range"),

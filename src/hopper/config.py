@@ -72,7 +72,12 @@ class RunSection:
     """How the run executes (none of it changes the result, except ``seed``)."""
 
     seed: int = _f(0, doc="root seed of every random choice of the run", min=0)
-    backend: str = _f("process", doc="evaluation backend", choices=("serial", "threads", "process"))
+    backend: str = _f(
+        "process", doc="evaluation backend", choices=("serial", "threads", "process", "dask")
+    )
+    scheduler: str = _f(
+        "", doc="Dask scheduler address tcp://HOST:PORT (backend dask); empty: local"
+    )
     workers: int = _f(0, doc="worker processes/threads; 0 = one per core", min=0)
     checkpoint_seconds: float = _f(
         120.0, doc="write a checkpoint at least this often", unit="s", min_exclusive=0.0
@@ -218,6 +223,7 @@ class TrainConfig:
     #: Keys that change how a run executes but not its result (may differ on ``--resume``).
     EXECUTION_KEYS: ClassVar[tuple[str, ...]] = (
         "run.backend",
+        "run.scheduler",
         "run.workers",
         "run.checkpoint_seconds",
     )

@@ -310,7 +310,9 @@ class Trainer:
     @property
     def backend(self) -> Backend:
         if self._backend is None:
-            self._backend = make_backend(self.cfg.run.backend, self.cfg.run.workers)
+            self._backend = make_backend(
+                self.cfg.run.backend, self.cfg.run.workers, self.cfg.run.scheduler
+            )
         return self._backend
 
     def _seconds(self) -> float:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.ros import ProgressCallback, evaluate_controller, json_ready
+from hopper.analysis.ros import ProgressCallback, Simulator, evaluate_controller, json_ready
 from hopper.controllers import Controller
 from hopper.initial_conditions import (
     BODY_ANGLE_RANGE,
@@ -219,6 +219,7 @@ def _one_map(
     horizon: float,
     threads: int,
     progress: ProgressCallback | None,
+    simulator: Simulator | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # Rows follow phi and columns follow phi - theta, so arrays index as [i_body, j_hip].
     states = drop_states(phi[:, None], alpha[None, :], model).reshape(-1, 12)
@@ -230,6 +231,7 @@ def _one_map(
         horizons=(horizon,),
         threads=threads,
         progress=progress,
+        simulator=simulator,
     )
     shape = (phi.size, alpha.size)
     return ev.success[0].reshape(shape), ev.t_fall.reshape(shape), ev.cause.reshape(shape)
@@ -246,6 +248,7 @@ def compute_map(
     threads: int = 0,
     progress: ProgressCallback | None = None,
     labels: tuple[str | None, str | None] = (None, None),
+    simulator: Simulator | None = None,
 ) -> MapData:
     """Simulate every cell centre of the grid under ``controller`` (and ``compare``).
 
@@ -259,6 +262,8 @@ def compute_map(
     threads : 0 uses every core.
     progress : called with the number of cells finished (``n_body * n_hip`` per controller).
     labels : names to show for A and B (default: the controllers' names).
+    simulator : where the simulations run (default :func:`hopper.integrate.simulate`; a Dask
+        backend's ``simulate`` gives the same bits).
 
     Returns
     -------
@@ -267,7 +272,14 @@ def compute_map(
     model = model if model is not None else ModelParams()
     n_body, n_hip = grid
     phi, alpha = grid_angles(n_body, n_hip)
-    opts = {"model": model, "dt": dt, "horizon": horizon, "threads": threads, "progress": progress}
+    opts = {
+        "model": model,
+        "dt": dt,
+        "horizon": horizon,
+        "threads": threads,
+        "progress": progress,
+        "simulator": simulator,
+    }
     s_a, t_a, c_a = _one_map(controller, phi, alpha, **opts)  # type: ignore[arg-type]
     s_b = t_b = c_b = None
     if compare is not None:

@@ -29,7 +29,7 @@ import numpy as np
 from hopper.analysis.stats import PairedTable, paired_table, rmst, survival_curve, wilson_interval
 from hopper.controllers import Controller
 from hopper.initial_conditions import START_AREA
-from hopper.integrate import CAUSE_NAMES, CAUSE_NONE, horizon_steps, simulate
+from hopper.integrate import CAUSE_NAMES, CAUSE_NONE, SimulationResult, horizon_steps, simulate
 from hopper.params import ModelParams
 from hopper.state import N_STATE
 
@@ -242,6 +242,10 @@ def _check_horizons(horizons: Sequence[float], dt: float) -> tuple[float, ...]:
     return tuple(out)
 
 
+#: Runs a batch of simulations: the signature of :func:`hopper.integrate.simulate`.
+Simulator = Callable[..., SimulationResult]
+
+
 def _simulate_chunked(
     states: np.ndarray,
     controller: Controller,
@@ -252,6 +256,7 @@ def _simulate_chunked(
     threads: int,
     chunk_size: int,
     progress: ProgressCallback | None,
+    simulator: Simulator,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     n = states.shape[0]
     t_fall = np.empty(n)
@@ -260,7 +265,7 @@ def _simulate_chunked(
     clear = np.empty(n)
     for lo in range(0, n, chunk_size):
         hi = min(n, lo + chunk_size)
-        res = simulate(
+        res = simulator(
             states[lo:hi], controller, model=model, dt=dt, horizon=horizon, threads=threads
         )
         t_fall[lo:hi] = res.t_fall
@@ -293,6 +298,7 @@ def evaluate_controller(
     chunk_size: int = DEFAULT_CHUNK,
     dt_check: bool = False,
     confidence: float = 0.95,
+    simulator: Simulator | None = None,
 ) -> Evaluation:
     """Simulate ``controller`` from every start and measure ROS@T (metric.md §2-§3).
 
@@ -309,6 +315,9 @@ def evaluate_controller(
     chunk_size : starts per chunk.
     dt_check : also simulate at ``dt / 2`` and record the outcomes, for the flip fraction.
     confidence : coverage of the Wilson intervals.
+    simulator : where the simulations run: a callable with the signature of
+        :func:`hopper.integrate.simulate` (default), e.g. a Dask backend's ``simulate``, which
+        returns the same bits.
 
     Returns
     -------
@@ -328,10 +337,11 @@ def evaluate_controller(
     hs = _check_horizons(horizons, dt)
     t_max = max(hs)
 
+    sim = simulator if simulator is not None else simulate
     start = time.perf_counter()
     t_fall, fell, cause, clear = _simulate_chunked(
         X, controller, model=model, dt=dt, horizon=t_max, threads=threads, chunk_size=chunk_size,
-        progress=progress,
+        progress=progress, simulator=sim,
     )  # fmt: skip
     success = _success(t_fall, fell, hs, dt)
 
@@ -341,14 +351,14 @@ def evaluate_controller(
         # before T?  Simulate those again to T.
         redo = np.flatnonzero(success[i] & ~(clear > 0.0))
         if redo.size and horizon_steps(T, dt) < horizon_steps(t_max, dt):
-            res = simulate(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads)
+            res = sim(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads)
             body_clear[i, redo] = ~res.fell & (res.min_body_height > 0.0)
 
     t_half = fell_half = success_half = None
     if dt_check:
         t_half, fell_half, _, _ = _simulate_chunked(
             X, controller, model=model, dt=dt / 2, horizon=t_max, threads=threads,
-            chunk_size=chunk_size, progress=progress,
+            chunk_size=chunk_size, progress=progress, simulator=sim,
         )  # fmt: skip
         success_half = _success(t_half, fell_half, hs, dt / 2)
     wall = time.perf_counter() - start

@@ -27,6 +27,7 @@ import numpy as np
 
 from hopper.analysis.ros import (
     Evaluation,
+    Simulator,
     compare_evaluations,
     evaluate_controller,
     json_ready,
@@ -216,6 +217,41 @@ def add_numerics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
     )
+    p.add_argument(
+        "--backend",
+        choices=("local", "dask"),
+        default="local",
+        help="where to simulate: local (threads of this process, default) or dask "
+        "(a Dask cluster; same bits)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="Dask scheduler for --backend dask (default: start a local cluster)",
+    )
+
+
+@contextmanager
+def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
+    """The simulator the options ask for: None (in-process) or a Dask cluster's ``simulate``."""
+    if args.backend != "dask":
+        if args.scheduler:
+            raise CLIError("--scheduler", args.scheduler, "needs --backend dask")
+        yield None
+        return
+    try:
+        from hopper.evaluate.dask_backend import DaskBackend
+    except ImportError:
+        raise CLIError(
+            "--backend", "dask", 'needs the dask extra: pip install "hopper[dask]"'
+        ) from None
+    try:
+        backend = DaskBackend(args.scheduler or None, workers=args.threads or None)
+    except ConnectionError as exc:
+        raise CLIError("--scheduler", args.scheduler or "(local cluster)", str(exc)) from None
+    with backend:
+        yield backend.simulate
 
 
 def check_numerics(args: argparse.Namespace, horizons: tuple[float, ...]) -> None:
@@ -395,11 +431,15 @@ def run(args: argparse.Namespace) -> int:
     controllers = [a] if b is None else [a, b]
     total = starts.n * len(controllers) * (2 if args.dt_check else 1)
     evaluations: list[tuple[NamedController, Evaluation]] = []
-    with progress_bar(total, enabled=not args.json, desc="evaluate") as progress:
+    with (
+        simulation_backend(args) as simulator,
+        progress_bar(total, enabled=not args.json, desc="evaluate") as progress,
+    ):
         for nc in controllers:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=args.dt_check,
+                simulator=simulator,
             )  # fmt: skip
             evaluations.append((nc, ev))
 

@@ -28,6 +28,7 @@ from hopper.commands.evaluate import (
     controller_from_spec,
     named_controller,
     progress_bar,
+    simulation_backend,
 )
 from hopper.initial_conditions import START_AREA
 from hopper.io import provenance, to_json
@@ -74,11 +75,15 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"map_{a.label.replace(':', '_')}"
 
     total = grid[0] * grid[1] * (1 if b is None else 2)
-    with progress_bar(total, enabled=not args.json, desc="map") as progress:
+    with (
+        simulation_backend(args) as simulator,
+        progress_bar(total, enabled=not args.json, desc="map") as progress,
+    ):
         data = compute_map(
             a.controller, grid=grid, model=model, dt=args.dt, horizon=horizon,
             compare=None if b is None else b.controller, threads=args.threads,
             progress=progress, labels=(a.label, None if b is None else b.label),
+            simulator=simulator,
         )  # fmt: skip
     data.config["controller"] = {**data.config["controller"], **a.describe()}
     if b is not None:

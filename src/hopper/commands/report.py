@@ -35,6 +35,7 @@ from hopper.commands.evaluate import (
     paired_dicts,
     parse_horizons,
     progress_bar,
+    simulation_backend,
     starts_from_args,
     write_evaluation,
 )
@@ -286,11 +287,15 @@ def run(args: argparse.Namespace) -> int:
         total += grid[0] * grid[1] * len(named)
     evaluations: list[tuple[NamedController, Evaluation]] = []
     maps: list[MapData] = []
-    with progress_bar(total, enabled=True, desc="report") as progress:
+    with (
+        simulation_backend(args) as simulator,
+        progress_bar(total, enabled=True, desc="report") as progress,
+    ):
         for nc in named:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=dt_check,
+                simulator=simulator,
             )  # fmt: skip
             evaluations.append((nc, ev))
         if not args.no_map:
@@ -298,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
                 m = compute_map(
                     nc.controller, grid=grid, model=model, dt=args.dt, horizon=horizons[0],
                     threads=args.threads, progress=progress, labels=(nc.label, None),
+                    simulator=simulator,
                 )  # fmt: skip
                 m.config["controller"] = {**m.config["controller"], **nc.describe()}
                 m.save(data_dir / f"map_{_slug(nc.label)}")

@@ -61,7 +61,13 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--backend",
         default=None,
-        help="evaluation backend: serial, threads or process (default: the configuration's)",
+        help="evaluation backend: serial, threads, process or dask (default: the configuration's)",
+    )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="Dask scheduler for --backend dask (default: start a local cluster)",
     )
     p.add_argument(
         "--progress",
@@ -82,6 +88,8 @@ def _cli_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
         top["run.workers"] = args.workers
     if args.backend is not None:
         top["run.backend"] = args.backend
+    if args.scheduler is not None:
+        top["run.scheduler"] = args.scheduler
     try:
         if base is not None and args.config is None:
             from hopper.config import toml_value
@@ -159,6 +167,10 @@ def run(args: argparse.Namespace) -> int:
         return 130
     except ConfigError as exc:
         raise CLIError(f"config key {exc.key}", repr(exc.value), exc.allowed) from None
+    except ConnectionError as exc:
+        # The Dask cluster could not be reached or went away; checkpoints are intact.
+        print(f"hopper train: cluster error: {exc}; continue with --resume", file=sys.stderr)
+        return 2
     res = result.report["results"]
     tr = result.report["training"]
     parts = [f"{k} {v['ros']:.4f}" for k, v in res.items()]

@@ -270,11 +270,22 @@ class ProcessPoolBackend(_BackendBase):
 
 
 #: Backend names accepted by :func:`make_backend` (and ``hopper train --backend``).
-BACKENDS = ("serial", "threads", "process")
+BACKENDS = ("serial", "threads", "process", "dask")
 
 
-def make_backend(name: str = "process", workers: int = 0) -> _BackendBase:
-    """A backend by name: ``serial``, ``threads`` or ``process`` (default), ``workers`` (0: all)."""
+def make_backend(name: str = "process", workers: int = 0, scheduler: str = "") -> Any:
+    """A backend by name: ``serial``, ``threads``, ``process`` (default) or ``dask``.
+
+    ``workers``: 0 means one per core (for ``dask`` without a scheduler: local worker
+    processes; with one: how many workers to wait for).  ``scheduler``: a Dask scheduler
+    address ``tcp://HOST:PORT``; empty starts a local cluster.
+    """
+    if name == "dask":
+        from hopper.evaluate.dask_backend import DaskBackend
+
+        return DaskBackend(scheduler or None, workers=workers or None)
+    if scheduler:
+        raise ValueError(f"scheduler={scheduler!r} needs backend 'dask', not {name!r}")
     if name == "serial":
         return SerialBackend()
     if name == "threads":

@@ -1,0 +1,37 @@
+"""Choosing where simulations run from the command line (--backend, --scheduler)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hopper.cli import main
+from hopper.evaluate.backends import make_backend
+
+
+def test_scheduler_without_dask_backend_is_rejected(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["evaluate", "--controller", "none", "--n", "3", "--scheduler", "tcp://h:1"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--scheduler" in err and "--backend dask" in err
+
+
+def test_make_backend_rejects_scheduler_for_local_backends() -> None:
+    with pytest.raises(ValueError, match="scheduler"):
+        make_backend("serial", 0, "tcp://127.0.0.1:8786")
+
+
+def test_evaluate_through_local_dask_cluster_matches_in_process(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    pytest.importorskip("distributed")
+    args = ["evaluate", "--controller", "raibert", "--n", "6", "--seed", "1", "--dt", "5e-4"]
+    assert main([*args, "--json"]) == 0
+    local = json.loads(capsys.readouterr().out)
+    assert main([*args, "--json", "--backend", "dask", "--threads", "1"]) == 0
+    remote = json.loads(capsys.readouterr().out)
+    for key in ("n", "successes", "ros", "rmst"):
+        assert local[key] == remote[key]
+    assert np.isfinite(local["rmst"])
