@@ -198,7 +198,7 @@ class EvalSection:
 
     n: int = _f(10000, doc="evaluation starts used (the first n of the frozen set)", min=1)
     horizon: float = _f(5.0, doc="ROS horizon T", unit="s", min_exclusive=0.0)
-    dt: float = _f(5e-4, doc="RK4 step of the evaluation", unit="s", min_exclusive=0.0)
+    dt: float = _f(1e-4, doc="RK4 step of the evaluation", unit="s", min_exclusive=0.0)
 
 
 _SIMPLEX_PRESETS = ("", "loose", "strict")
@@ -228,14 +228,19 @@ class TrainConfig:
         "run.checkpoint_seconds",
     )
 
-    #: Keys that may change on ``--resume``: the execution keys, and the wall-time budgets,
-    #: which make a run irreproducible whenever they are hit, so extending them costs nothing.
+    #: Keys that may change on ``--resume``: the execution keys; the wall-time budgets, which
+    #: make a run irreproducible whenever they are hit, so extending them costs nothing; and the
+    #: final report's evaluation, which does not touch training (resuming a finished run
+    #: evaluates and reports again).
     RESUME_KEYS: ClassVar[tuple[str, ...]] = (
         *EXECUTION_KEYS,
         "budget.max_seconds",
         "line_search.max_seconds",
         "simplex_loose.max_seconds",
         "simplex_strict.max_seconds",
+        "eval.n",
+        "eval.horizon",
+        "eval.dt",
     )
 
     def __post_init__(self) -> None:

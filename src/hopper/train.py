@@ -782,7 +782,8 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
             "n_starts": int(tr.starts.shape[0]),
             "simulations": tr.c.simulations,
             "candidates": tr.c.candidates,
-            "wall_seconds": round(tr._seconds(), 3),
+            # Wall time of pretraining and optimisation (the final evaluation is eval.seconds).
+            "wall_seconds": tr.c.stages[-1]["wall_seconds"] if tr.c.stages else 0.0,
             "budget_exhausted": tr.c.budget_exhausted,
             "best": tr.c.best_info,
             "pretrain": tr.c.pretrain,
