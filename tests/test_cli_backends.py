@@ -35,3 +35,19 @@ def test_evaluate_through_local_dask_cluster_matches_in_process(
     for key in ("n", "successes", "ros", "rmst"):
         assert local[key] == remote[key]
     assert np.isfinite(local["rmst"])
+
+
+def test_shipped_learned_controller_is_the_packaged_network(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from hopper.commands.common import resolve_controller
+    from hopper.weights import load_weights, shipped_weights_path
+
+    w, spec, meta = load_weights(shipped_weights_path("learned"))
+    c = resolve_controller("learned", None)
+    assert np.array_equal(c.weights_array()[0], w)
+    assert spec.n_params == 302 and meta["network"]["n_hidden"] == 25
+    args = ["simulate", "--controller", "learned", "--body-angle", "0.4", "--hip-angle", "0.2"]
+    assert main([*args, "--horizon", "0.5", "--dt", "5e-4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["controller"] == "learned" and out["weights"].endswith("learned.npz")

@@ -91,3 +91,21 @@ def load_network_controller(path: str | os.PathLike[str]) -> NetworkController:
     """A :class:`NetworkController` from a weight file."""
     w, spec, _ = load_weights(path)
     return NetworkController(w, spec=spec)
+
+
+#: Controllers shipped with the package, by command-line name: weight files under
+#: ``hopper/data``.  ``learned`` is the network of the paper's recipe (``configs/paper.toml``,
+#: seed 0; ROS@5s 0.4724 on the frozen set, see ``docs/results/paper_seed0/``), replaced when a
+#: better controller is found.
+SHIPPED_WEIGHTS: dict[str, str] = {"learned": "learned.npz"}
+
+
+def shipped_weights_path(name: str) -> Path:
+    """Path of a shipped weight file (``ValueError`` naming the allowed names)."""
+    try:
+        file = SHIPPED_WEIGHTS[name]
+    except KeyError:
+        raise ValueError(
+            f"controller={name!r} is not shipped; choose one of {sorted(SHIPPED_WEIGHTS)}"
+        ) from None
+    return Path(__file__).resolve().parent / "data" / file

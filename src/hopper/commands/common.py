@@ -51,7 +51,9 @@ def model_from_args(args: argparse.Namespace) -> ModelParams:
         raise CLIError("--preset", args.preset, f"allowed: {', '.join(PRESETS)}") from None
 
 
-CONTROLLER_CHOICES = (*CONTROLLER_NAMES, "network")
+#: Controllers that need no weights file: the built-in ones and those shipped as package data.
+NAMED_CONTROLLERS = (*CONTROLLER_NAMES, "learned")
+CONTROLLER_CHOICES = (*NAMED_CONTROLLERS, "network")
 
 
 def add_controller_options(p: argparse.ArgumentParser, *, required: bool = True) -> None:
@@ -69,7 +71,13 @@ def resolve_controller(
     """The controller named on the command line (a weights file implies ``network``)."""
     if name is None and weights is not None:
         name = "network"
-    if name == "network" or (weights is not None and name not in CONTROLLER_NAMES):
+    if name == "learned":
+        from hopper.weights import load_network_controller, shipped_weights_path
+
+        if weights is not None:
+            warn("--weights is ignored for the shipped controller 'learned'")
+        return load_network_controller(shipped_weights_path(name))
+    if name == "network" or (weights is not None and name not in NAMED_CONTROLLERS):
         if weights is None:
             raise CLIError(option, name, "the network controller needs --weights FILE")
         from hopper.weights import load_network_controller

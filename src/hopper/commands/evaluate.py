@@ -83,6 +83,11 @@ def _file_sha256(path: str) -> str:
 def named_controller(name: str | None, weights: str | None) -> NamedController:
     """``--controller`` / ``--weights`` as a labelled controller."""
     controller = resolve_controller(name, weights)
+    if name == "learned":
+        from hopper.weights import shipped_weights_path
+
+        path = str(shipped_weights_path(name))
+        return NamedController(controller, "learned", path, _file_sha256(path))
     if controller.name == "network" and weights is not None:
         return NamedController(
             controller, f"network:{Path(weights).stem}", weights, _file_sha256(weights)
@@ -97,6 +102,8 @@ def controller_from_spec(text: str, *, option: str) -> NamedController:
     """
     spec = text.strip()
     path = spec.split(":", 1)[1] if spec.startswith("network:") else spec
+    if spec == "learned":
+        return named_controller(spec, None)
     if spec in CONTROLLER_NAMES:
         return NamedController(resolve_controller(spec, None, option=option), spec)
     if spec.startswith("network:") or path.endswith(".npz") or Path(path).is_file():
@@ -108,7 +115,7 @@ def controller_from_spec(text: str, *, option: str) -> NamedController:
     raise CLIError(
         option,
         text,
-        f"allowed: a controller name ({', '.join(CONTROLLER_NAMES)}) "
+        f"allowed: a controller name ({', '.join(CONTROLLER_NAMES)}, learned) "
         "or a weights file FILE.npz (also written network:FILE.npz)",
     )
 

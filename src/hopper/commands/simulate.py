@@ -151,9 +151,15 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
             f"--body-angle {args.body_angle:g} lies outside [-pi, pi] rad (paper §5.3); "
             "simulating anyway"
         )
+    if args.controller == "learned":
+        from hopper.weights import shipped_weights_path
+
+        weights_file: str | None = str(shipped_weights_path("learned"))
+    else:
+        weights_file = args.weights if controller.name == "network" else None
     options = RunOptions(
-        controller_name=controller.name,
-        weights=args.weights if controller.name == "network" else None,
+        controller_name="learned" if args.controller == "learned" else controller.name,
+        weights=weights_file,
         body_angle=float(args.body_angle),
         hip_angle=float(args.hip_angle),
         horizon=horizon,
