@@ -2,8 +2,11 @@
 
 A configuration file has one table per section of :class:`TrainConfig` (``[run]``, ``[model]``,
 ``[network]``, ``[objective]``, ``[pretrain]``, ``[schedule]``, ``[line_search]``,
-``[simplex_loose]``, ``[simplex_strict]``, ``[budget]``, ``[eval]``); every key is optional and
-defaults to the paper's recipe (Tedrake & Seung 2002 §5).  Overrides use dotted keys,
+``[simplex_loose]``, ``[simplex_strict]``, ``[cmaes]``, ``[openai_es]``, ``[ars]``, ``[budget]``,
+``[eval]``); every key is optional and defaults to the paper's recipe (Tedrake & Seung 2002 §5).
+``schedule.method`` chooses the optimiser of the stages: ``"paper"`` (line search and simplex,
+sections ``[line_search]``, ``[simplex_*]``) or one population method (``"cma-es"``,
+``"openai-es"``, ``"ars"``, sections ``[cmaes]``, ``[openai_es]``, ``[ars]``).  Overrides use dotted keys,
 ``section.key=value``, with the value written as in TOML (``3``, ``0.5``, ``true``,
 ``[1.0, 2.0]``, ``"text"``; a bare word is taken as a string).
 
@@ -15,7 +18,10 @@ the dotted key, the value and what is allowed.
 
 The optimiser sections hold a few keys of their own (``enabled``, ``max_simulations``,
 ``max_seconds``, and ``preset`` for the simplex) and pass every other key to the optimiser's
-settings class (:class:`hopper.optim.LineSearchSettings`, :class:`hopper.optim.SimplexSettings`).
+settings class (:class:`hopper.optim.LineSearchSettings`, :class:`hopper.optim.SimplexSettings`,
+:class:`hopper.optim.CMAESSettings`, :class:`hopper.optim.OpenAIESSettings`,
+:class:`hopper.optim.ARSSettings`).  The population sections hold every field of their settings
+class, defaults filled in, so the resolved configuration (``config.json``) shows them all.
 """
 
 from __future__ import annotations
@@ -150,7 +156,19 @@ class ScheduleSection:
     horizon_start: float = _f(0.5, unit="s", min_exclusive=0.0)
     horizon_stop: float = _f(4.75, unit="s", min_exclusive=0.0)
     horizon_step: float = _f(0.25, unit="s", min_exclusive=0.0)
-    final_horizon: float = _f(5.0, doc="horizon of the strict simplex", unit="s", min_exclusive=0.0)
+    final_horizon: float = _f(
+        5.0, doc="horizon of the strict simplex (last stage)", unit="s", min_exclusive=0.0
+    )
+    method: str = _f(
+        "paper",
+        doc="optimiser of the stages: the paper's line search + simplex, or a population method",
+        choices=("paper", "cma-es", "openai-es", "ars"),
+    )
+    expanding: bool = _f(
+        True,
+        doc="population methods: one stage per horizon start : step : stop, then final_horizon; "
+        "false: a single stage at final_horizon",
+    )
 
     def horizons(self) -> list[float]:
         """``start, start + step, ..., <= stop`` (rounded to 1e-9 s)."""
@@ -182,6 +200,32 @@ class LineSearchSection(OptimizerSection):
 @dataclass(frozen=True)
 class SimplexSection(OptimizerSection):
     optimizer: ClassVar[str] = "nelder-mead"
+
+
+@dataclass(frozen=True)
+class CMAESSection(OptimizerSection):
+    optimizer: ClassVar[str] = "cma-es"
+
+
+@dataclass(frozen=True)
+class OpenAIESSection(OptimizerSection):
+    optimizer: ClassVar[str] = "openai-es"
+
+
+@dataclass(frozen=True)
+class ARSSection(OptimizerSection):
+    optimizer: ClassVar[str] = "ars"
+
+
+#: ``schedule.method`` -> the section holding its settings (the paper's method has several).
+METHOD_SECTIONS: dict[str, str] = {"cma-es": "cmaes", "openai-es": "openai_es", "ars": "ars"}
+
+
+def _population_section(cls: type[OptimizerSection]) -> OptimizerSection:
+    """The section with every field of its optimiser's settings at the optimiser's default."""
+    from hopper.optim import OPTIMIZERS
+
+    return cls(settings=OPTIMIZERS[cls.optimizer].settings_class().to_dict())
 
 
 @dataclass(frozen=True)
@@ -217,6 +261,11 @@ class TrainConfig:
     line_search: LineSearchSection = field(default_factory=LineSearchSection)
     simplex_loose: SimplexSection = field(default_factory=lambda: SimplexSection(preset="loose"))
     simplex_strict: SimplexSection = field(default_factory=lambda: SimplexSection(preset="strict"))
+    cmaes: CMAESSection = field(default_factory=lambda: _population_section(CMAESSection))
+    openai_es: OpenAIESSection = field(
+        default_factory=lambda: _population_section(OpenAIESSection)
+    )
+    ars: ARSSection = field(default_factory=lambda: _population_section(ARSSection))
     budget: BudgetSection = field(default_factory=BudgetSection)
     eval: EvalSection = field(default_factory=EvalSection)
 
@@ -238,6 +287,9 @@ class TrainConfig:
         "line_search.max_seconds",
         "simplex_loose.max_seconds",
         "simplex_strict.max_seconds",
+        "cmaes.max_seconds",
+        "openai_es.max_seconds",
+        "ars.max_seconds",
         "eval.n",
         "eval.horizon",
         "eval.dt",
@@ -255,7 +307,8 @@ class TrainConfig:
         return self.model.params()
 
     def optimizer_settings(self, section: str) -> Any:
-        """Optimiser settings of ``line_search``, ``simplex_loose`` or ``simplex_strict``."""
+        """Optimiser settings of an optimiser section (``line_search``, ``simplex_loose``,
+        ``simplex_strict``, ``cmaes``, ``openai_es``, ``ars``)."""
         sec: OptimizerSection = getattr(self, section)
         return _optimizer_settings(section, sec)
 
@@ -412,13 +465,17 @@ def _check_semantics(cfg: TrainConfig) -> None:
         sec = getattr(cfg, name)
         if sec.preset not in _SIMPLEX_PRESETS:
             raise ConfigError(f"{name}.preset", sec.preset, f"allowed: {_SIMPLEX_PRESETS}")
-    if cfg.line_search.preset:
-        raise ConfigError(
-            "line_search.preset",
-            cfg.line_search.preset,
-            "the line search has no presets; leave it ''",
-        )
-    for name in ("line_search", "simplex_loose", "simplex_strict"):
+    for name, what in (
+        ("line_search", "the line search"),
+        ("cmaes", "CMA-ES"),
+        ("openai_es", "the OpenAI evolution strategy"),
+        ("ars", "ARS"),
+    ):
+        if getattr(cfg, name).preset:
+            raise ConfigError(
+                f"{name}.preset", getattr(cfg, name).preset, f"{what} has no presets; leave it ''"
+            )
+    for name in ("line_search", "simplex_loose", "simplex_strict", *METHOD_SECTIONS.values()):
         _optimizer_settings(name, getattr(cfg, name))
     try:
         spec = cfg.spec()
