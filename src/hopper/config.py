@@ -6,9 +6,9 @@ A configuration file has one table per section of :class:`TrainConfig` (``[run]`
 ``[eval]``); every key is optional and defaults to the paper's recipe (Tedrake & Seung 2002 §5).
 ``schedule.method`` chooses the optimiser of the stages: ``"paper"`` (line search and simplex,
 sections ``[line_search]``, ``[simplex_*]``) or one population method (``"cma-es"``,
-``"openai-es"``, ``"ars"``, sections ``[cmaes]``, ``[openai_es]``, ``[ars]``).  Overrides use dotted keys,
-``section.key=value``, with the value written as in TOML (``3``, ``0.5``, ``true``,
-``[1.0, 2.0]``, ``"text"``; a bare word is taken as a string).
+``"openai-es"``, ``"ars"``, sections ``[cmaes]``, ``[openai_es]``, ``[ars]``).
+Overrides use dotted keys, ``section.key=value``, with the value written as in TOML (``3``,
+``0.5``, ``true``, ``[1.0, 2.0]``, ``"text"``; a bare word is taken as a string).
 
 Everything is checked when the configuration is built, before any simulation: unknown keys,
 wrong types, out-of-range values, horizons that are not whole numbers of steps, optimiser
@@ -221,7 +221,10 @@ class ARSSection(OptimizerSection):
 METHOD_SECTIONS: dict[str, str] = {"cma-es": "cmaes", "openai-es": "openai_es", "ars": "ars"}
 
 
-def _population_section(cls: type[OptimizerSection]) -> OptimizerSection:
+_S = typing.TypeVar("_S", bound=OptimizerSection)
+
+
+def _population_section(cls: type[_S]) -> _S:
     """The section with every field of its optimiser's settings at the optimiser's default."""
     from hopper.optim import OPTIMIZERS
 
@@ -262,9 +265,7 @@ class TrainConfig:
     simplex_loose: SimplexSection = field(default_factory=lambda: SimplexSection(preset="loose"))
     simplex_strict: SimplexSection = field(default_factory=lambda: SimplexSection(preset="strict"))
     cmaes: CMAESSection = field(default_factory=lambda: _population_section(CMAESSection))
-    openai_es: OpenAIESSection = field(
-        default_factory=lambda: _population_section(OpenAIESSection)
-    )
+    openai_es: OpenAIESSection = field(default_factory=lambda: _population_section(OpenAIESSection))
     ars: ARSSection = field(default_factory=lambda: _population_section(ARSSection))
     budget: BudgetSection = field(default_factory=BudgetSection)
     eval: EvalSection = field(default_factory=EvalSection)

@@ -7,6 +7,18 @@ Stages, in order (:func:`plan_stages`)::
                 simplex_loose T downhill simplex with very loose convergence, same T
     last        simplex_strict  downhill simplex at T = 5, forced to converge
 
+That is ``schedule.method = "paper"``.  With a population method (``"cma-es"``, ``"openai-es"``,
+``"ars"``; settings in ``[cmaes]``, ``[openai_es]``, ``[ars]``) the stages are instead::
+
+    0           pretrain        as above
+    1, 2, ...   cmaes T         one run of the optimiser per horizon T = 0.5 : 0.25 : 4.75,
+    last        cmaes 5         then one at the final horizon (if it is longer than the last T)
+
+(kind ``openai_es`` or ``ars`` for the others), or, with ``schedule.expanding = false``, the
+pretraining and a single stage at the final horizon.  Each stage is a fresh optimiser started
+at the previous stage's point (the distribution mean of CMA-ES, the mean of the evolution
+strategies), bounded by its section's ``max_simulations``/``max_seconds`` and the run's budget.
+
 Each optimisation stage starts from the point the previous one ended at (the line search's
 :attr:`~hopper.optim.LineSearch.current`, the simplex's best vertex) and runs
 ``ask -> evaluate -> tell`` on the objective ``R(w, X0, T)`` of :mod:`hopper.objective` over the
@@ -63,7 +75,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper.config import TrainConfig
+from hopper.config import METHOD_SECTIONS, TrainConfig
 from hopper.controllers import NetworkController, RaibertController
 from hopper.controllers.pretrain import PretrainSettings, initial_weights, pretrain
 from hopper.evaluate.backends import Backend, make_backend
@@ -84,12 +96,14 @@ __all__ = [
 ]
 
 CHECKPOINT_FORMAT = "hopper-train-checkpoint-1"
-STAGE_KINDS = ("pretrain", "line_search", "simplex_loose", "simplex_strict")
-_OPTIMIZER_OF = {
-    "line_search": "line-search",
-    "simplex_loose": "nelder-mead",
-    "simplex_strict": "nelder-mead",
-}
+#: Stage kinds; every kind but ``pretrain`` is also the name of its configuration section.
+STAGE_KINDS = (
+    "pretrain",
+    "line_search",
+    "simplex_loose",
+    "simplex_strict",
+    *METHOD_SECTIONS.values(),
+)
 # Spawn keys of the run's SeedSequence (see the module docstring).
 _KEY_STARTS = 0
 _KEY_PRETRAIN = 1
@@ -116,10 +130,26 @@ class Stage:
 
 
 def plan_stages(cfg: TrainConfig) -> list[Stage]:
-    """The recipe of paper §5 for ``cfg``: pretrain, (line search, loose simplex) per horizon,
-    strict simplex at the final horizon; disabled stages are left out (pretrain always stays:
-    it provides the starting weights)."""
+    """The stages of ``cfg`` (see the module docstring).
+
+    ``schedule.method = "paper"``: the recipe of paper §5, pretrain, (line search, loose
+    simplex) per horizon, strict simplex at the final horizon.  A population method: pretrain,
+    then one stage of it per horizon of the expanding schedule and one at the final horizon
+    when that is longer (or a single stage at the final horizon if ``schedule.expanding`` is
+    false).  Disabled stages are left out (pretrain always stays: it provides the starting
+    weights).
+    """
     stages = [Stage(0, "pretrain")]
+    method = cfg.schedule.method
+    if method != "paper":
+        kind = METHOD_SECTIONS[method]
+        final = cfg.schedule.final_horizon
+        horizons = cfg.schedule.horizons() if cfg.schedule.expanding else []
+        if not horizons or final > horizons[-1]:
+            horizons.append(final)
+        if getattr(cfg, kind).enabled:
+            stages += [Stage(len(stages) + i, kind, T) for i, T in enumerate(horizons)]
+        return stages
     for T in cfg.schedule.horizons():
         if cfg.line_search.enabled:
             stages.append(Stage(len(stages), "line_search", T))
@@ -427,9 +457,8 @@ class Trainer:
         assert self.current is not None
         settings = self.cfg.optimizer_settings(stage.kind)
         rng = np.random.default_rng(_seq(self.cfg.run.seed, _KEY_STAGE, stage.index))
-        return make_optimizer(
-            _OPTIMIZER_OF[stage.kind], self.current, rng=rng, **settings.to_dict()
-        )
+        name = getattr(self.cfg, stage.kind).optimizer  # the section's optimiser
+        return make_optimizer(name, self.current, rng=rng, **settings.to_dict())
 
     def _budget_reason(self, stage: Stage) -> str:
         """Why the stage must stop before its next batch ('' if it may go on)."""
@@ -516,7 +545,8 @@ class Trainer:
         with self._interrupts.critical():
             x_best, loss_best = opt.best
             # Continue from the optimiser's own point (line search: where it moved; simplex:
-            # its best vertex); report its best candidate.
+            # its best vertex; CMA-ES, OpenAI-ES, ARS: the distribution mean); report its best
+            # candidate.
             self.current = opt.current
             if math.isfinite(loss_best):
                 self.best = x_best
@@ -894,5 +924,6 @@ def train(
     backend: Backend | None = None,
     progress: bool = False,
 ) -> TrainResult:
-    """Run the recipe of paper §5 for ``cfg`` in ``out_dir`` (see the module docstring)."""
+    """Run the stages of ``cfg`` (paper §5 or a population method) in ``out_dir`` (see the
+    module docstring)."""
     return Trainer(cfg, out_dir, backend=backend, progress=progress).run(resume=resume)

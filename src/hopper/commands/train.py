@@ -27,13 +27,17 @@ _DESCRIPTION = textwrap.fill(
     "imitate Raibert's controller, then a line search and a loosely converged simplex at each "
     "horizon T = 0.5 : 0.25 : 4.75, then a simplex at T = 5 forced to converge. Writes a run "
     "directory with the resolved configuration, a JSON-lines log, checkpoints, the best "
-    "weights, a learning curve and a report of ROS@5s against Raibert's controller.",
+    "weights, a learning curve and a report of ROS@5s against Raibert's controller. "
+    "With schedule.method = cma-es, openai-es or ars (configs/cmaes.toml) a population "
+    "optimiser runs one stage per horizon instead.",
     width=78,
 )
 _EPILOG = """examples:
   hopper train --config configs/paper.toml --out out/run1
   hopper train --config configs/smoke.toml --set line_search.n_directions=4 --out out/s
   hopper train --out out/run1 --resume      # after a kill or Ctrl-C: the same result
+  hopper train --config configs/cmaes.toml --out out/cma   # CMA-ES under the same schedule
+  hopper train --config configs/paper.toml --backend dask --scheduler tcp://HOST:8786 --out o
 """
 
 
