@@ -40,15 +40,14 @@ import math
 import os
 import threading
 import time
-from types import TracebackType
 from typing import Any
 
 import numpy as np
 
 from hopper.controllers import Controller
-from hopper.evaluate.backends import plan_chunks
+from hopper.evaluate.backends import _BackendBase, plan_chunks
 from hopper.integrate import RewardParams, SimulationResult, simulate
-from hopper.objective import ObjectiveConfig, Task, reward_matrix, sum_rewards
+from hopper.objective import ObjectiveConfig, Task, reward_matrix
 from hopper.params import ModelParams
 
 __all__ = ["DEFAULT_PORT", "ClusterError", "DaskBackend"]
@@ -181,7 +180,7 @@ def _probe_scheduler(address: str, timeout: float) -> dict[str, Any]:
 # --- the backend -------------------------------------------------------------------------------
 
 
-class DaskBackend:
+class DaskBackend(_BackendBase):
     """Evaluate ``R(w, X0, T)`` on a Dask distributed cluster (local or remote).
 
     Parameters
@@ -309,18 +308,7 @@ class DaskBackend:
         if warm_up:
             self.warm_up()
 
-    # -- context manager and life cycle --------------------------------------------------------
-
-    def __enter__(self) -> DaskBackend:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+    # -- life cycle (the context manager and the reduction come from _BackendBase) ---------------
 
     def close(self) -> None:
         """Disconnect; shut down the local cluster if this backend started it (idempotent).
@@ -493,10 +481,6 @@ class DaskBackend:
             # Placed by index: the matrix does not depend on where or when a block ran.
             out[r0:r1, s0:s1] = block
         return out
-
-    def evaluate(self, task: Task, W: np.ndarray) -> np.ndarray:
-        """``R`` of every row of ``W (P, n_params)``: ``(P,)`` [s] (the common reduction)."""
-        return sum_rewards(self.evaluate_matrix(task, W))
 
     # -- plain simulations (ROS evaluation, maps) ----------------------------------------------
 

@@ -136,6 +136,11 @@ class HopperEnvConfig:
         default=_DEFAULT_SPEC.u1_range, metadata={"unit": "m/s", "source": "model.md §6"}
     )
 
+    @classmethod
+    def from_options(cls, *, reward: RewardParams | None = None, **options: Any) -> HopperEnvConfig:
+        """The configuration from the environments' keyword options (``reward=None``: paper §3)."""
+        return cls(reward=reward if reward is not None else RewardParams(), **options)
+
     def __post_init__(self) -> None:
         if self.model is None:
             preset_params(self.preset)  # raises naming the allowed presets
@@ -425,16 +430,10 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None")
         self.render_mode = render_mode
         if config is None:
-            config = HopperEnvConfig(
-                control_dt=control_dt,
-                sim_dt=sim_dt,
-                horizon=horizon,
-                preset=preset,
-                model=model,
-                reward=reward if reward is not None else RewardParams(),
-                u0_range=u0_range,
-                u1_range=u1_range,
-            )
+            config = HopperEnvConfig.from_options(
+                control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
+                model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
+            )  # fmt: skip
         self.config = config
         self._batch = HopperBatch(config, 1)
         self.observation_space = spaces.Box(OBSERVATION_LOW, OBSERVATION_HIGH, dtype=np.float64)

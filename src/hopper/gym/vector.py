@@ -143,16 +143,10 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None")
         if config is None:
-            config = HopperEnvConfig(
-                control_dt=control_dt,
-                sim_dt=sim_dt,
-                horizon=horizon,
-                preset=preset,
-                model=model,
-                reward=reward if reward is not None else RewardParams(),
-                u0_range=u0_range,
-                u1_range=u1_range,
-            )
+            config = HopperEnvConfig.from_options(
+                control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
+                model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
+            )  # fmt: skip
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
