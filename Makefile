@@ -11,7 +11,7 @@ OUT    ?= out
 $(STAMP): pyproject.toml requirements.lock
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev,gym,rl,dask]'
+	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev,gym,rl,dask,export]'
 	touch $(STAMP)
 
 ## The main job, with defaults: train, evaluate, map and report (about 15 minutes on 2 cores).
