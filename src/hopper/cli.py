@@ -21,6 +21,8 @@ COMMANDS = (
     "train",
     "reproduce",
     "ceiling",
+    "export",
+    "view",
 )
 
 
