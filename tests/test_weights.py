@@ -101,8 +101,17 @@ def test_non_finite_weights(tmp_path: Path) -> None:
 def test_not_an_npz(tmp_path: Path) -> None:
     p = tmp_path / "t.npz"
     p.write_text("this is not a zip archive\n")
-    with pytest.raises(ValueError, match=r"not a readable \.npz"):
+    with pytest.raises(ValueError, match=r"not a \.npz archive; a weights file is a \.npz") as e:
         load_weights(p)
+    assert "allow_pickle" not in str(e.value)
+    # Empty, truncated and a directory: each says what a weights file must be.
+    (tmp_path / "empty.npz").write_bytes(b"")
+    spec = NetworkSpec()
+    good = save_weights(tmp_path / "good.npz", _weights(spec), spec).read_bytes()
+    (tmp_path / "cut.npz").write_bytes(good[: len(good) // 2])
+    for bad in ("empty.npz", "cut.npz", "."):
+        with pytest.raises(ValueError, match=r"a weights file is a \.npz archive"):
+            load_weights(tmp_path / bad)
     with pytest.raises(ValueError, match="no such weights file"):
         load_weights(tmp_path / "absent.npz")
 
@@ -135,8 +144,9 @@ def test_pickled_object_array_is_rejected(
     np.savez(buf, weights=obj, meta=_meta(spec))
     p = tmp_path / "pickle.npz"
     p.write_bytes(buf.getvalue())
-    with pytest.raises(ValueError, match=r"not a readable \.npz"):
+    with pytest.raises(ValueError, match=r"pickled Python objects, never loaded") as e:
         load_weights(p)
+    assert "allow_pickle" not in str(e.value)
     assert "unpickled!" not in capsys.readouterr().out
     # A raw pickle renamed to .npz is not an archive at all.
     p2 = tmp_path / "raw.npz"
@@ -173,4 +183,5 @@ def test_command_line_accepts_weights_and_reports_bad_files(
     )
     assert code == 2
     err = capsys.readouterr().err
-    assert "--weights" in err and "not a readable" in err
+    assert "--weights" in err and "a weights file is a .npz archive" in err
+    assert "allow_pickle" not in err and "Traceback" not in err

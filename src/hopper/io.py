@@ -13,6 +13,7 @@ import math
 import os
 import platform
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -124,9 +125,11 @@ def read_npz(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """Read every array of an ``.npz`` without pickle."""
     p = Path(path)
     try:
+        if p.is_file() and not zipfile.is_zipfile(p):
+            raise ValueError("not a .npz archive (a zip file of .npy arrays)")
         with np.load(p, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise ValueError(f"{p}: no such file") from None
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{p}: not a readable .npz file ({exc})") from None

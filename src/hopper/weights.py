@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,12 @@ import numpy as np
 
 from hopper.controllers import MlpController, MlpSpec, NetworkController, NetworkSpec
 from hopper.io import atomic_path, provenance, to_json, write_json
+
+#: What a weights file must be, for error messages.
+WEIGHTS_FILE_FORMAT = (
+    "a weights file is a .npz archive (written by hopper train or hopper.weights.save_weights) "
+    "holding a float64 array 'weights' and a JSON text array 'meta'"
+)
 
 
 def save_weights(
@@ -74,7 +81,13 @@ def load_any_weights(
 ) -> tuple[np.ndarray, NetworkSpec | MlpSpec, dict[str, Any]]:
     """Read ``(weights (n_params,), spec, meta)`` of a network or MLP file."""
     p = Path(path)
+    if not p.exists():
+        raise ValueError(f"{p}: no such weights file")
+    if p.is_dir():
+        raise ValueError(f"{p}: is a directory; {WEIGHTS_FILE_FORMAT}")
     try:
+        if not zipfile.is_zipfile(p):
+            raise ValueError(f"{p}: not a .npz archive; {WEIGHTS_FILE_FORMAT}")
         with np.load(p, allow_pickle=False) as z:
             if "weights" not in z.files or "meta" not in z.files:
                 raise ValueError(
@@ -84,12 +97,13 @@ def load_any_weights(
             meta_text = str(z["meta"][()])
     except FileNotFoundError:
         raise ValueError(f"{p}: no such weights file") from None
-    except (OSError, EOFError) as exc:
-        raise ValueError(f"{p}: not a readable .npz weights file ({exc})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{p}: damaged .npz ({exc}); {WEIGHTS_FILE_FORMAT}") from None
     except ValueError as exc:
         if str(exc).startswith(str(p)):
             raise
-        raise ValueError(f"{p}: not a readable .npz weights file ({exc})") from None
+        reason = "holds pickled Python objects, never loaded" if "pickle" in str(exc) else exc
+        raise ValueError(f"{p}: unreadable ({reason}); {WEIGHTS_FILE_FORMAT}") from None
     try:
         meta = json.loads(meta_text)
         net = meta["network"]

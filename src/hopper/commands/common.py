@@ -7,8 +7,14 @@ the value and what is allowed, and exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import math
+import os
 import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from hopper.controllers import CONTROLLER_NAMES, Controller, make_controller
@@ -35,6 +41,128 @@ def positive_float(option: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise CLIError(option, value, "must be a positive finite number")
     return value
+
+
+# --------------------------------------------------------------------------- limits
+
+#: Longest horizon any command simulates [s] (the paper's longest is 5 s, ours 20 s).
+MAX_HORIZON = 1000.0
+#: Most RK4 steps of one trajectory (horizon / dt): 10^8 steps take minutes for one drop.
+MAX_STEPS = 10**8
+#: Most starts (or map cells) one command simulates: 100 times the frozen evaluation set.
+MAX_STARTS = 10**6
+
+
+def check_horizon(option: str, horizon: float, dt: float, *, dt_option: str = "--dt") -> float:
+    """A positive horizon of at most :data:`MAX_HORIZON` and :data:`MAX_STEPS` steps of ``dt``."""
+    positive_float(option, horizon)
+    if horizon > MAX_HORIZON:
+        raise CLIError(option, f"{horizon:g}", f"must be at most {MAX_HORIZON:g} s")
+    if horizon / dt > MAX_STEPS:
+        raise CLIError(
+            dt_option, f"{dt:g}",
+            f"horizon {horizon:g} s would take {horizon / dt:.3g} steps; at most "
+            f"{MAX_STEPS:.0e} steps per trajectory (raise {dt_option} or shorten the horizon)",
+        )  # fmt: skip
+    return horizon
+
+
+def check_count(option: str, n: int, what: str = "starts") -> int:
+    """A count of simulations from 1 to :data:`MAX_STARTS`."""
+    if not 1 <= n <= MAX_STARTS:
+        raise CLIError(option, n, f"must be a number of {what} from 1 to {MAX_STARTS:,}")
+    return n
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def _probe_directory(option: str, path: Path, directory: Path) -> None:
+    """Raise :class:`CLIError` unless a file can be created in the existing ``directory``."""
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=".hopper-write-test.")
+    except OSError as exc:
+        reason = os.strerror(exc.errno) if exc.errno else str(exc)
+        raise CLIError(
+            option, path, f"cannot write in {directory} ({reason}); name a writable place"
+        ) from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def _existing_ancestor(option: str, path: Path) -> Path:
+    """The nearest existing ancestor of ``path``, which must be a directory."""
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise CLIError(option, path, f"cannot be created: {parent} is a file, not a directory")
+    return parent
+
+
+def check_output_dir(option: str, value: str | os.PathLike[str]) -> Path:
+    """An output directory that exists and is writable, or can be created (nothing is made).
+
+    Call it before anything is simulated, so a bad ``--out`` fails in an instant.
+    """
+    path = Path(value)
+    if path.exists():
+        if not path.is_dir():
+            raise CLIError(option, path, "must be a directory (it is an existing file)")
+        _probe_directory(option, path, path)
+    else:
+        _probe_directory(option, path, _existing_ancestor(option, path))
+    return path
+
+
+def check_output_file(option: str, value: str | os.PathLike[str]) -> Path:
+    """An output file that can be written (its directory exists and is writable, or can be made)."""
+    path = Path(value)
+    if path.is_dir():
+        raise CLIError(option, path, "must be a file name (it is an existing directory)")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise CLIError(option, path, "exists and is not writable")
+    parent = path.absolute().parent
+    if parent.exists():
+        if not parent.is_dir():
+            raise CLIError(option, path, f"cannot be created: {parent} is a file")
+        _probe_directory(option, path, parent)
+    else:
+        _probe_directory(option, path, _existing_ancestor(option, path))
+    return path
+
+
+@contextlib.contextmanager
+def output_lock(option: str, directory: Path) -> Iterator[Path]:
+    """Create ``directory`` and hold an exclusive lock on it while the block runs.
+
+    A second run writing into the same directory meanwhile gets a :class:`CLIError` instead of
+    interleaving its files with the first run's.  The lock dies with the process (even on
+    SIGKILL); no lock file is left behind.
+    """
+    import fcntl
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError as exc:
+        raise CLIError(option, directory, f"cannot be created ({exc.strerror})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            raise CLIError(
+                option, directory,
+                "another hopper run is writing to this directory; wait for it or use another",
+            ) from None  # fmt: skip
+        yield directory
+    finally:
+        os.close(fd)
+
+
+# --------------------------------------------------------------------------- options
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:

@@ -24,6 +24,9 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    check_horizon,
+    check_output_dir,
+    check_output_file,
     model_from_args,
     positive_float,
     resolve_controller,
@@ -112,6 +115,8 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
         raise CLIError(
             "--horizon", horizon, f"must be a whole number of --dt {dt:g} s steps"
         ) from None
+    # Bounds the recording too: at most MAX_HORIZON / RECORD_PERIOD samples (or MAX_STEPS).
+    check_horizon("--horizon", horizon, dt)
     for option, value in (("--body-angle", args.body_angle), ("--hip-angle", args.hip_angle)):
         if not math.isfinite(value):
             raise CLIError(option, value, "must be a finite angle in radians")
@@ -124,9 +129,13 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
     strobe_option = getattr(args, "strobe_option", "--strobe")
     if strobe is not None and strobe.suffix.lower() not in STROBE_FORMATS:
         raise CLIError(strobe_option, strobe, f"the file must end in one of {STROBE_FORMATS}")
+    if strobe is not None:
+        check_output_file(strobe_option, strobe)
     animate = Path(args.animate) if args.animate else None
     if animate is not None and animate.suffix.lower() != ".gif":
         raise CLIError("--animate", animate, "the file must end in .gif")
+    if animate is not None:
+        check_output_file("--animate", animate)
     if animate is not None:
         from hopper.viz.strobe import MAX_FRAMES
 
@@ -381,9 +390,7 @@ def format_summary(run: Run) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    out_dir = Path(args.out) if args.out else None
-    if out_dir is not None and out_dir.exists() and not out_dir.is_dir():
-        raise CLIError("--out", out_dir, "must be a directory (it is an existing file)")
+    out_dir = check_output_dir("--out", args.out) if args.out else None
     run = run_from_args(args)
     written: list[Path] = []
     if out_dir is not None:
