@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,7 +37,15 @@ from hopper.state import N_STATE, wrap_angle
 CAUSE_NONE = 0
 CAUSE_COM_BELOW_GROUND = 1
 CAUSE_NONFINITE = 2
-CAUSE_NAMES = ("none", "com_below_ground", "nonfinite")
+#: The trajectory was stopped at the first violation of ``clear`` (``stop_on="clear"``).
+CAUSE_BODY_BELOW_GROUND = 3
+CAUSE_NAMES = ("none", "com_below_ground", "nonfinite", "body_below_ground")
+
+#: The success criteria of metric.md §2, weakest first.
+CRITERIA = ("com", "clear", "upright")
+#: What ends a trajectory early (``simulate(stop_on=...)``): the COM reaching the ground (the
+#: paper's fall), or the first violation of ``clear``.
+STOP_ON = ("com", "clear")
 
 
 @dataclass(frozen=True)
@@ -61,6 +70,29 @@ class RewardParams:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class SuccessParams:
+    """Thresholds of the ``upright`` success criterion (metric.md §2).
+
+    ``upright`` at T asks, beyond ``clear`` on ``[0, T]``, that throughout the last
+    ``window`` seconds the wrapped body angle and the whole-robot COM's horizontal speed stay
+    within these bounds: the robot ends balanced, near upright, nearly in place.
+    """
+
+    window: float = field(default=1.0, metadata={"unit": "s", "source": "metric.md §2"})
+    max_body_angle: float = field(default=0.5, metadata={"unit": "rad", "source": "metric.md §2"})
+    max_com_speed: float = field(default=1.0, metadata={"unit": "m/s", "source": "metric.md §2"})
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{f.name}={v!r} must be a positive finite number")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
 @dataclass(frozen=True, eq=False)
 class SimulationResult:
     """Outcome of a batch of ``B`` simulations.
@@ -72,12 +104,20 @@ class SimulationResult:
     cause : (B,) int8, one of ``CAUSE_*``.
     reward_plain : (B,) ``min(t_f, T)`` [s].
     reward_shaped : (B,) shaped reward of paper §3 [s].
-    min_body_height : (B,) lowest hip or body-COM height over the run [m] ("body clear" > 0).
+    min_body_height : (B,) lowest hip or body-COM height over the run [m].
+    t_clear : (B,) first time [s] the ``clear`` criterion is violated (the lowest of the COM,
+        the hip and the body's far end at or below the ground, located within the step by
+        linear interpolation), ``inf`` if never within the run.
+    upright_horizons : (K,) the horizons T [s] whose ``upright`` windows were watched.
+    t_upright : (B, K) first time [s] within ``[T_k - window, T_k]`` that the body angle or the
+        COM speed left the ``upright`` bounds, ``inf`` if never (or not reached).
     final_state : (B, 12) state at the end (just past the fall, or the last finite state).
     final_mode : (B,) controller mode at the end.
     trajectory : (B, K, 12) states every ``record_every`` steps, NaN after the end, or None.
     times : (K,) times of the recorded samples [s], or None.
     dt, horizon : step and horizon [s].
+    stop_on : what ended runs early (``"com"``: the COM's fall; ``"clear"``: the first
+        ``clear`` violation, after which ``t_fall`` and ``fell`` describe that violation).
     """
 
     t_fall: np.ndarray
@@ -92,6 +132,42 @@ class SimulationResult:
     times: np.ndarray | None
     dt: float
     horizon: float
+    t_clear: np.ndarray
+    upright_horizons: np.ndarray
+    t_upright: np.ndarray
+    stop_on: str = "com"
+
+    def failure_time(self, criterion: str, horizon: float | None = None) -> np.ndarray:
+        """First violation [s] of ``criterion`` on ``[0, horizon]`` per trajectory (``inf``: none).
+
+        ``horizon`` (default: the simulated one) must be one of ``upright_horizons`` for
+        ``upright``.
+        """
+        T = self.horizon if horizon is None else float(horizon)
+        if criterion == "com":
+            if self.stop_on != "com":
+                raise ValueError(
+                    f"criterion 'com' is not known for a run stopped on {self.stop_on!r}"
+                )
+            return np.where(self.fell, self.t_fall, np.inf)
+        if criterion == "clear":
+            return np.minimum(self.t_clear, np.where(self.fell, self.t_fall, np.inf))
+        if criterion == "upright":
+            hs = np.atleast_1d(self.upright_horizons)
+            k = np.flatnonzero(np.isclose(hs, T, rtol=1e-12, atol=1e-12))
+            if k.size == 0:
+                raise ValueError(
+                    f"horizon={T!r} s: the upright window was watched only at {hs.tolist()} s"
+                )
+            clear = self.failure_time("clear")
+            return np.where(clear <= T, clear, self.t_upright[..., int(k[0])])
+        raise ValueError(f"criterion={criterion!r}; allowed: {', '.join(CRITERIA)}")
+
+    def success(self, criterion: str = "com", horizon: float | None = None) -> np.ndarray:
+        """Whether each trajectory meets ``criterion`` on ``[0, horizon]`` (bool, shape (B,))."""
+        T = self.horizon if horizon is None else float(horizon)
+        t = self.failure_time(criterion, T)
+        return ~(t <= T * (1 + 1e-12))
 
 
 @njit(cache=True)
@@ -112,7 +188,13 @@ def _closed_loop(
 
 @njit(cache=True)
 def _observe(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d_hvel: float):  # type: ignore[no-untyped-def]
-    """``(y_com, shaped integrand, body clearance)`` of one state, sharing the trig."""
+    """What the run watches in one state, sharing the trig.
+
+    Returns ``(y_com, shaped integrand, body clearance, clear height, phi_w, x_com_dot)``: the
+    body clearance is the lower of the hip and the body COM [m]; the clear height is the lowest
+    of the COM, the hip and the body's far end ``hip + 2 r2 e(phi)`` [m] (metric.md §2
+    ``clear``).
+    """
     M = p[P_M]
     m = p[P_m]
     r1 = p[P_r1]
@@ -130,7 +212,20 @@ def _observe(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d_hvel
     integrand = max(1.0 - gamma * (phi_w * phi_w + dh * dh + dv * dv), 0.0)
     hip_y = x[1] + r * ct
     clearance = min(hip_y, hip_y + r2 * cp)
-    return y_com, integrand, clearance
+    clear_h = min(y_com, min(hip_y, hip_y + 2.0 * r2 * cp))
+    return y_com, integrand, clearance, clear_h, phi_w, vx_com
+
+
+@njit(cache=True)
+def _watch_upright(  # type: ignore[no-untyped-def]
+    step, t, phi_w, vx_com, win_lo, win_hi, max_phi, max_vx, t_upright
+):
+    """Record ``t`` as the first upright violation of every window that holds step ``step``."""
+    if abs(phi_w) <= max_phi and abs(vx_com) <= max_vx:
+        return
+    for k in range(win_lo.shape[0]):
+        if win_lo[k] <= step <= win_hi[k] and t_upright[k] == math.inf:
+            t_upright[k] = t
 
 
 @njit(cache=True)
@@ -145,17 +240,24 @@ def _simulate_one(
     p: np.ndarray,
     dt: float,
     n_steps: int,
-    gamma: float,
-    d_height: float,
-    d_hvel: float,
+    reward: np.ndarray,
+    watch: np.ndarray,
+    win_lo: np.ndarray,
+    win_hi: np.ndarray,
+    stop_clear: bool,
     record_every: int,
     traj: np.ndarray,
     x_out: np.ndarray,
+    t_upright: np.ndarray,
 ):  # type: ignore[no-untyped-def]
-    """Integrate one trajectory; returns ``(t_fall, cause, shaped, min_clear, mode, fell)``.
+    """Integrate one trajectory.
 
+    Returns ``(t_fall, cause, shaped, min_body, mode, fell, t_clear)``.  ``reward`` is
+    ``(gamma, d_height, d_hvel)``; ``watch`` is ``(max_body_angle, max_com_speed)`` of the
+    upright windows, which hold the step-end indices ``win_lo[k] <= i <= win_hi[k]``;
+    ``stop_clear`` ends the run at the first ``clear`` violation instead of the COM's fall.
     ``traj`` (K, 12) receives every ``record_every``-th state (K = 0 records nothing);
-    ``x_out`` (12,) receives the final state.
+    ``x_out`` (12,) the final state; ``t_upright`` (W,) the first violation in each window.
     """
     n = N_STATE
     x = x0.copy()
@@ -167,17 +269,28 @@ def _simulate_one(
     k4 = np.empty(n)
     a_min = p[P_A_MIN]
     a_max = p[P_A_MAX]
+    gamma = reward[0]
+    d_height = reward[1]
+    d_hvel = reward[2]
+    max_phi = watch[0]
+    max_vx = watch[1]
     half = 0.5 * dt
     sixth = dt / 6.0
     n_rec = traj.shape[0]
+    t_upright[:] = math.inf
 
     mode = initial_mode(kind, x, p)
-    y_prev, g_prev, clear_min = _observe(x, p, gamma, d_height, d_hvel)
+    y_prev, g_prev, clear_min, c_prev, phi_w, vx = _observe(x, p, gamma, d_height, d_hvel)
+    _watch_upright(0, 0.0, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
+    t_clear = math.inf
+    if c_prev <= 0.0:
+        t_clear = 0.0
     if n_rec > 0:
         traj[0, :] = x
-    if y_prev <= 0.0:
+    if y_prev <= 0.0 or (stop_clear and t_clear == 0.0):
         x_out[:] = x
-        return 0.0, CAUSE_COM_BELOW_GROUND, 0.0, clear_min, mode, True
+        c0 = CAUSE_COM_BELOW_GROUND if y_prev <= 0.0 else CAUSE_BODY_BELOW_GROUND
+        return 0.0, c0, 0.0, clear_min, mode, True, t_clear
 
     shaped = 0.0
     t_fall = n_steps * dt
@@ -214,14 +327,30 @@ def _simulate_one(
             t_fall = (i + 1) * dt
             cause = CAUSE_NONFINITE
             fell = True
+            t_clear = min(t_clear, t_fall)
             break
         # The actuator cannot leave its stroke (model.md §1).
         xn[10] = min(max(xn[10], a_min), a_max)
-        y_new, g_new, clear = _observe(xn, p, gamma, d_height, d_hvel)
-        if not (math.isfinite(y_new) and math.isfinite(g_new)):
+        y_new, g_new, clear, c_new, phi_w, vx = _observe(xn, p, gamma, d_height, d_hvel)
+        if not (math.isfinite(y_new) and math.isfinite(g_new) and math.isfinite(c_new)):
             t_fall = (i + 1) * dt
             cause = CAUSE_NONFINITE
             fell = True
+            t_clear = min(t_clear, t_fall)
+            break
+        if c_new <= 0.0 and t_clear == math.inf:
+            # The clear height crosses zero within the step: locate it as t_f (model.md §8).
+            t_clear = (i + c_prev / (c_prev - c_new)) * dt
+        if stop_clear and t_clear < math.inf:
+            frac = t_clear / dt - i
+            g_stop = g_prev + frac * (g_new - g_prev)
+            shaped += 0.5 * (g_prev + g_stop) * frac * dt
+            t_fall = t_clear
+            cause = CAUSE_BODY_BELOW_GROUND
+            fell = True
+            clear_min = min(clear_min, clear)
+            for j in range(n):
+                x[j] = xn[j]
             break
         if y_new <= 0.0:
             # Linear interpolation of y_com within the step locates t_f (model.md §8).
@@ -235,180 +364,50 @@ def _simulate_one(
             for j in range(n):
                 x[j] = xn[j]
             break
+        _watch_upright(i + 1, (i + 1) * dt, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
         shaped += 0.5 * (g_prev + g_new) * dt
         clear_min = min(clear_min, clear)
         for j in range(n):
             x[j] = xn[j]
         y_prev = y_new
         g_prev = g_new
+        c_prev = c_new
         mode = update_mode(kind, mode, x, p)
         if n_rec > 0 and (i + 1) % record_every == 0:
             traj[(i + 1) // record_every, :] = x
     x_out[:] = x
-    return t_fall, cause, shaped, clear_min, mode, fell
+    return t_fall, cause, shaped, clear_min, mode, fell, t_clear
 
 
 @njit(cache=True)
-def _run_row(  # type: ignore[no-untyped-def]
-    b,
-    X0,
-    kind,
-    gains,
-    W,
-    widx,
-    netspec,
-    n_hidden,
-    hold_steps,
-    p,
-    dt,
-    n_steps,
-    gamma,
-    d_height,
-    d_hvel,
-    record_every,
-    traj,
-    t_fall,
-    cause,
-    shaped,
-    clear,
-    x_final,
-    mode_final,
-    fell,
-):
-    t, c, s, cl, md, f = _simulate_one(
-        X0[b],
-        kind,
-        gains,
-        W[widx[b]],
-        netspec,
-        n_hidden,
-        hold_steps,
-        p,
-        dt,
-        n_steps,
-        gamma,
-        d_height,
-        d_hvel,
-        record_every,
-        traj[b],
-        x_final[b],
-    )
+def _run_row(b, inputs, outputs):  # type: ignore[no-untyped-def]
+    """Simulate row ``b`` of a batch: ``inputs`` and ``outputs`` as packed by :func:`simulate`."""
+    (X0, kind, gains, W, widx, netspec, n_hidden, hold_steps, p, dt, n_steps, reward, watch,
+     win_lo, win_hi, stop_clear, record_every) = inputs  # fmt: skip
+    traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright = outputs
+    t, c, s, cl, md, f, tc = _simulate_one(
+        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, hold_steps, p, dt, n_steps, reward,
+        watch, win_lo, win_hi, stop_clear, record_every, traj[b], x_final[b], t_upright[b],
+    )  # fmt: skip
     t_fall[b] = t
     cause[b] = c
     shaped[b] = s
     clear[b] = cl
     mode_final[b] = md
     fell[b] = f
+    t_clear[b] = tc
 
 
 @njit(cache=True)
-def _simulate_serial(  # type: ignore[no-untyped-def]
-    X0,
-    kind,
-    gains,
-    W,
-    widx,
-    netspec,
-    n_hidden,
-    hold_steps,
-    p,
-    dt,
-    n_steps,
-    gamma,
-    d_height,
-    d_hvel,
-    record_every,
-    traj,
-    t_fall,
-    cause,
-    shaped,
-    clear,
-    x_final,
-    mode_final,
-    fell,
-):
-    for b in range(X0.shape[0]):
-        _run_row(
-            b,
-            X0,
-            kind,
-            gains,
-            W,
-            widx,
-            netspec,
-            n_hidden,
-            hold_steps,
-            p,
-            dt,
-            n_steps,
-            gamma,
-            d_height,
-            d_hvel,
-            record_every,
-            traj,
-            t_fall,
-            cause,
-            shaped,
-            clear,
-            x_final,
-            mode_final,
-            fell,
-        )
+def _simulate_serial(inputs, outputs):  # type: ignore[no-untyped-def]
+    for b in range(inputs[0].shape[0]):
+        _run_row(b, inputs, outputs)
 
 
 @njit(cache=True, parallel=True)
-def _simulate_threaded(  # type: ignore[no-untyped-def]
-    X0,
-    kind,
-    gains,
-    W,
-    widx,
-    netspec,
-    n_hidden,
-    hold_steps,
-    p,
-    dt,
-    n_steps,
-    gamma,
-    d_height,
-    d_hvel,
-    record_every,
-    traj,
-    t_fall,
-    cause,
-    shaped,
-    clear,
-    x_final,
-    mode_final,
-    fell,
-):
-    for b in prange(X0.shape[0]):
-        _run_row(
-            b,
-            X0,
-            kind,
-            gains,
-            W,
-            widx,
-            netspec,
-            n_hidden,
-            hold_steps,
-            p,
-            dt,
-            n_steps,
-            gamma,
-            d_height,
-            d_hvel,
-            record_every,
-            traj,
-            t_fall,
-            cause,
-            shaped,
-            clear,
-            x_final,
-            mode_final,
-            fell,
-        )
+def _simulate_threaded(inputs, outputs):  # type: ignore[no-untyped-def]
+    for b in prange(inputs[0].shape[0]):
+        _run_row(b, inputs, outputs)
 
 
 @njit(cache=True)
@@ -442,6 +441,9 @@ def simulate(
     record_every: int = 0,
     weight_index: np.ndarray | None = None,
     threads: int = 1,
+    upright_horizons: Sequence[float] | None = None,
+    success: SuccessParams | None = None,
+    stop_on: str = "com",
 ) -> SimulationResult:
     """Simulate a batch of starts under one controller (or one population of networks).
 
@@ -459,6 +461,12 @@ def simulate(
     weight_index : (B,) population row of each trajectory (network controllers), default 0.
     threads : 1 runs serially; ``n > 1`` runs the same kernel on ``n`` threads (numba prange);
         0 uses every core.  Results are bit-identical either way.
+    upright_horizons : the horizons T [s] whose ``upright`` windows ``[T - window, T]`` are
+        watched (default: ``horizon`` alone); each a whole number of steps, at most ``horizon``.
+    success : thresholds of the ``upright`` criterion (metric.md §2).
+    stop_on : ``"com"`` ends a run when the COM reaches the ground (the paper's fall);
+        ``"clear"`` ends it at the first violation of ``clear`` (cause
+        ``CAUSE_BODY_BELOW_GROUND``), for learning and measuring under the stricter criteria.
 
     Returns
     -------
@@ -466,6 +474,9 @@ def simulate(
     """
     model = model if model is not None else ModelParams()
     reward = reward if reward is not None else RewardParams()
+    success = success if success is not None else SuccessParams()
+    if stop_on not in STOP_ON:
+        raise ValueError(f"stop_on={stop_on!r}; allowed: {', '.join(STOP_ON)}")
     X0 = np.asarray(x0, dtype=np.float64)
     single = X0.ndim == 1
     X0 = np.ascontiguousarray(np.atleast_2d(X0))
@@ -497,6 +508,14 @@ def simulate(
             raise ValueError(f"weight_index has shape {widx.shape}; expected ({B},)")
         if B and (widx.min() < 0 or widx.max() >= W.shape[0]):
             raise ValueError(f"weight_index must lie in [0, {W.shape[0]}) (population size)")
+    hs = (float(horizon),) if upright_horizons is None else tuple(map(float, upright_horizons))
+    win_hi = np.array([horizon_steps(T, dt) for T in hs], dtype=np.int64)
+    if win_hi.size and win_hi.max() > n_steps:
+        raise ValueError(f"upright_horizons={list(hs)!r} must not exceed horizon={horizon!r}")
+    # The window [T - w, T] holds the step ends i dt with i >= (T - w) / dt.
+    win_lo = np.array(
+        [max(0, math.ceil((T - success.window) / dt - 1e-9)) for T in hs], dtype=np.int64
+    )
     n_rec = n_steps // record_every + 1 if record_every else 0
     traj = np.full((B, n_rec, N_STATE), np.nan)
     t_fall = np.empty(B)
@@ -506,7 +525,9 @@ def simulate(
     x_final = np.empty((B, N_STATE))
     mode_final = np.empty(B, dtype=np.int64)
     fell = np.empty(B, dtype=np.bool_)
-    args = (
+    t_clear = np.empty(B)
+    t_upright = np.empty((B, len(hs)))
+    inputs = (
         X0,
         controller.kind,
         controller.gains_array(),
@@ -518,21 +539,16 @@ def simulate(
         model.to_array(),
         float(dt),
         n_steps,
-        reward.gamma,
-        reward.d_height,
-        reward.d_hvel,
+        np.array([reward.gamma, reward.d_height, reward.d_hvel]),
+        np.array([success.max_body_angle, success.max_com_speed]),
+        win_lo,
+        win_hi,
+        stop_on == "clear",
         int(record_every) if record_every else 1,
-        traj,
-        t_fall,
-        cause,
-        shaped,
-        clear,
-        x_final,
-        mode_final,
-        fell,
     )
+    outputs = (traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright)
     if threads == 1 or B <= 1:
-        _simulate_serial(*args)
+        _simulate_serial(inputs, outputs)
     else:
         n_threads = MAX_THREADS if threads <= 0 else int(threads)
         previous = numba.get_num_threads()
@@ -540,7 +556,7 @@ def simulate(
         try:
             # Small chunks: trajectories end at very different times, so hand them out finely.
             with numba.parallel_chunksize(4):
-                _simulate_threaded(*args)
+                _simulate_threaded(inputs, outputs)
         finally:
             numba.set_num_threads(previous)
     horizon_f = n_steps * dt
@@ -557,6 +573,10 @@ def simulate(
         times=np.arange(n_rec) * (record_every * dt) if n_rec else None,
         dt=float(dt),
         horizon=horizon_f,
+        t_clear=t_clear,
+        upright_horizons=np.asarray(hs, dtype=np.float64),
+        t_upright=t_upright,
+        stop_on=stop_on,
     )
     if single:
         return _squeeze(result)
@@ -567,6 +587,6 @@ def _squeeze(res: SimulationResult) -> SimulationResult:
     changes: dict[str, Any] = {}
     for f in dataclasses.fields(res):
         v = getattr(res, f.name)
-        if isinstance(v, np.ndarray) and f.name != "times":
+        if isinstance(v, np.ndarray) and f.name not in ("times", "upright_horizons"):
             changes[f.name] = v[0]
     return dataclasses.replace(res, **changes)

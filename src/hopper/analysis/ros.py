@@ -5,11 +5,18 @@ stays finite for all ``t`` in ``[0, T]`` (metric.md §2).  One simulation to the
 answers every shorter one: a start succeeds at ``T`` iff it did not fall within the simulated
 horizon or fell after ``T`` (``t_f > T``).  The same rule gives the survival curve.
 
-The stricter *body clear* criterion (hip and body COM above the ground throughout ``[0, T]``)
-needs the lowest body height over ``[0, T]``; the simulator reports it over the whole run, which
-decides every start whose body stayed clear for the whole run.  The few successes whose body
-touched the ground at some time in the run are simulated again to ``T`` to decide whether that
-happened before ``T`` (the same integrator on the same start gives the same bits).
+Three success criteria are measured on the same run (metric.md §2): ``com`` (the paper's),
+``clear`` (also the hip and the body's far end above the ground) and ``upright`` (``clear``, and
+near upright and nearly in place throughout the last second before T).  The simulator reports
+the first ``clear`` violation and, for every horizon, the first ``upright`` violation within
+that horizon's last second, so one run to the longest horizon decides all of them.  One of
+them, ``criterion``, is the evaluation's own: ``success``, ``successes``, ``ros`` and ``rmst``
+refer to it, and the summary gives all three side by side.
+
+The older *body clear* figure (hip and body COM above the ground throughout ``[0, T]``) is kept
+for comparison with earlier reports: the simulator reports the lowest body height over the whole
+run, and the few successes whose body touched the ground at some time in the run are simulated
+again to ``T`` to decide whether that happened before ``T``.
 
 Work is done in chunks so that a progress bar can advance; the chunking does not change any
 number, since the integrator treats every trajectory independently.
@@ -26,10 +33,18 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.stats import PairedTable, paired_table, rmst, survival_curve, wilson_interval
+from hopper.analysis.stats import PairedTable, paired_table, survival_curve, wilson_interval
 from hopper.controllers import Controller
 from hopper.initial_conditions import START_AREA
-from hopper.integrate import CAUSE_NAMES, CAUSE_NONE, SimulationResult, horizon_steps, simulate
+from hopper.integrate import (
+    CAUSE_NAMES,
+    CAUSE_NONE,
+    CRITERIA,
+    SimulationResult,
+    SuccessParams,
+    horizon_steps,
+    simulate,
+)
 from hopper.params import ModelParams
 from hopper.state import N_STATE
 
@@ -60,6 +75,24 @@ def states_sha256(states: np.ndarray) -> str:
     return hashlib.sha256(a.tobytes()).hexdigest()
 
 
+def revolution_counts(revolutions: np.ndarray) -> dict[str, Any]:
+    """Histogram of the body's net turns over a run (whole turns, rounded toward zero).
+
+    ``revolutions`` (n,) net turns ``(phi_end - phi_0) / 2 pi``; returns the counts per whole
+    number of turns (as strings, e.g. ``{"-3": 12, "0": 900}``), the median of the absolute
+    turns and the fraction of runs with at least one whole turn: a body that spins around the
+    hip shows up here at a glance.
+    """
+    rev = np.asarray(revolutions, dtype=np.float64)
+    whole = np.trunc(rev).astype(np.int64)
+    values, counts = np.unique(whole, return_counts=True)
+    return {
+        "counts": {str(int(v)): int(c) for v, c in zip(values, counts, strict=True)},
+        "median_abs": float(np.median(np.abs(rev))) if rev.size else 0.0,
+        "fraction_at_least_one_turn": float(np.mean(np.abs(rev) >= 1.0)) if rev.size else 0.0,
+    }
+
+
 @dataclass(frozen=True, eq=False)
 class Evaluation:
     """Outcomes of one controller on ``n`` starts, at ``H`` horizons.
@@ -73,10 +106,16 @@ class Evaluation:
     fell : (n,) bool, fell within the longest horizon.
     cause : (n,) int8, :data:`hopper.integrate.CAUSE_NAMES` index of the fall.
     min_body_height : (n,) lowest hip or body-COM height over the run [m].
-    success : (H, n) bool, success at each horizon.
-    body_clear : (H, n) bool, success with the body clear of the ground over ``[0, T]``.
+    success : (H, n) bool, success under ``criterion`` at each horizon.
+    body_clear : (H, n) bool, ``com`` success with the hip and body COM clear of the ground.
     states_sha256 : hash of the initial states (pairs two evaluations).
     t_fall_half, fell_half, success_half : the same at ``dt / 2`` (``dt_check``), else None.
+    criterion : the success criterion of ``success`` (:data:`hopper.integrate.CRITERIA`).
+    t_clear : (n,) first violation of ``clear`` [s] (``inf``: none in the run), or None
+        (an evaluation stored before the criteria existed).
+    t_upright : (H, n) first violation of the ``upright`` bounds within each horizon's last
+        second [s] (``inf``: none), or None.
+    revolutions : (n,) net turns of the body over the run, ``(phi_end - phi_0) / 2 pi``, or None.
     confidence : coverage of the reported intervals.
     threads : threads used (0: all cores).
     wall_time : seconds spent simulating.
@@ -99,6 +138,58 @@ class Evaluation:
     confidence: float = 0.95
     threads: int = 0
     wall_time: float = 0.0
+    criterion: str = "com"
+    t_clear: np.ndarray | None = None
+    t_upright: np.ndarray | None = None
+    revolutions: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion={self.criterion!r}; allowed: {', '.join(CRITERIA)}")
+
+    @property
+    def criteria(self) -> tuple[str, ...]:
+        """The criteria this evaluation can answer (all three unless stored without them)."""
+        return CRITERIA if self.t_clear is not None and self.t_upright is not None else ("com",)
+
+    def failure_time(self, criterion: str, horizon: float | None = None) -> np.ndarray:
+        """First violation [s] of ``criterion`` on ``[0, T]`` per start, ``inf`` if none."""
+        i = self.index(horizon)
+        com = np.where(self.fell, self.t_fall, np.inf)
+        if criterion == "com":
+            return com
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion={criterion!r}; allowed: {', '.join(CRITERIA)}")
+        if self.t_clear is None or self.t_upright is None:
+            raise ValueError(f"criterion={criterion!r} was not measured in this evaluation")
+        clear = np.minimum(self.t_clear, com)
+        if criterion == "clear":
+            return clear
+        T = self.horizons[i]
+        return np.where(clear <= T, clear, self.t_upright[i])
+
+    def success_for(self, criterion: str, horizon: float | None = None) -> np.ndarray:
+        """(n,) bool: success under ``criterion`` at ``horizon`` (default: the headline)."""
+        i = self.index(horizon)
+        if criterion == self.criterion:
+            return self.success[i]
+        T = horizon_steps(self.horizons[i], self.dt) * self.dt
+        return ~(self.failure_time(criterion, self.horizons[i]) <= T)
+
+    def criterion_summary(self, criterion: str, horizon: float | None = None) -> dict[str, Any]:
+        """successes, ROS with its Wilson interval and RMST under one criterion at one horizon."""
+        i = self.index(horizon)
+        T = self.horizons[i]
+        k = int(np.count_nonzero(self.success_for(criterion, T)))
+        lo, hi = wilson_interval(k, self.n, confidence=self.confidence)
+        t = np.minimum(self.failure_time(criterion, T), T)
+        return {
+            "successes": k,
+            "ros": k / self.n,
+            "ros_ci_low": lo,
+            "ros_ci_high": hi,
+            "rmst": float(np.mean(t)),
+        }
 
     @property
     def n(self) -> int:
@@ -139,15 +230,22 @@ class Evaluation:
             raise ValueError(
                 f"times reach {grid.max()} s, beyond the simulated horizon {self.max_horizon} s"
             )
-        return survival_curve(self.t_fall, self.fell, grid)
+        if self.criterion == "com":
+            return survival_curve(self.t_fall, self.fell, grid)
+        # Under clear and upright: the time until clear is first violated (upright's end
+        # condition belongs to a horizon, not to a time on the curve).
+        t = self.failure_time("clear")
+        fell = np.isfinite(t)
+        return survival_curve(np.where(fell, t, self.max_horizon), fell, grid)
 
     def summary(self, horizon: float | None = None) -> dict[str, Any]:
         """The figures of metric.md §3 at one horizon (default: the headline)."""
         i = self.index(horizon)
         T = self.horizons[i]
         n = self.n
-        k = int(np.count_nonzero(self.success[i]))
-        lo, hi = wilson_interval(k, n, confidence=self.confidence)
+        head = self.criterion_summary(self.criterion, T)
+        k = head["successes"]
+        lo, hi = head["ros_ci_low"], head["ros_ci_high"]
         k_clear = int(np.count_nonzero(self.body_clear[i]))
         c_lo, c_hi = wilson_interval(k_clear, n, confidence=self.confidence)
         failed = ~self.success[i]
@@ -166,7 +264,9 @@ class Evaluation:
             "area": k / n * START_AREA,
             "area_ci_low": lo * START_AREA,
             "area_ci_high": hi * START_AREA,
-            "rmst": rmst(self.t_fall, T),
+            "rmst": head["rmst"],
+            "criterion": self.criterion,
+            "criteria": {c: self.criterion_summary(c, T) for c in self.criteria},
             "body_clear_successes": k_clear,
             "body_clear_ros": k_clear / n,
             "body_clear_ci_low": c_lo,
@@ -174,6 +274,8 @@ class Evaluation:
             "failures": int(np.count_nonzero(failed)),
             "failures_by_cause": causes,
         }
+        if self.revolutions is not None:
+            out["revolutions"] = revolution_counts(self.revolutions)
         flips = self.flips(T)
         if flips is not None:
             out["dt_flips"] = flips
@@ -218,6 +320,12 @@ class Evaluation:
             "success": self.success,
             "body_clear": self.body_clear,
         }
+        if self.t_clear is not None and self.t_upright is not None:
+            out.update(t_clear=self.t_clear, t_upright=self.t_upright)
+            for c in CRITERIA:
+                out[f"success_{c}"] = np.stack([self.success_for(c, T) for T in self.horizons])
+        if self.revolutions is not None:
+            out["revolutions"] = self.revolutions
         if self.success_half is not None:
             assert self.t_fall_half is not None and self.fell_half is not None
             out.update(
@@ -253,28 +361,40 @@ def _simulate_chunked(
     model: ModelParams,
     dt: float,
     horizon: float,
+    horizons: tuple[float, ...],
     threads: int,
     chunk_size: int,
     progress: ProgressCallback | None,
     simulator: Simulator,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    success: SuccessParams | None,
+) -> dict[str, np.ndarray]:
+    """Per-start outcomes: ``t_fall, fell, cause, clear, t_clear, t_upright (n, H), phi_end``."""
     n = states.shape[0]
-    t_fall = np.empty(n)
-    fell = np.empty(n, dtype=np.bool_)
-    cause = np.empty(n, dtype=np.int8)
-    clear = np.empty(n)
+    out = {
+        "t_fall": np.empty(n),
+        "fell": np.empty(n, dtype=np.bool_),
+        "cause": np.empty(n, dtype=np.int8),
+        "clear": np.empty(n),
+        "t_clear": np.empty(n),
+        "t_upright": np.empty((n, len(horizons))),
+        "phi_end": np.empty(n),
+    }
     for lo in range(0, n, chunk_size):
         hi = min(n, lo + chunk_size)
         res = simulator(
-            states[lo:hi], controller, model=model, dt=dt, horizon=horizon, threads=threads
-        )
-        t_fall[lo:hi] = res.t_fall
-        fell[lo:hi] = res.fell
-        cause[lo:hi] = res.cause
-        clear[lo:hi] = res.min_body_height
+            states[lo:hi], controller, model=model, dt=dt, horizon=horizon, threads=threads,
+            upright_horizons=horizons, success=success,
+        )  # fmt: skip
+        out["t_fall"][lo:hi] = res.t_fall
+        out["fell"][lo:hi] = res.fell
+        out["cause"][lo:hi] = res.cause
+        out["clear"][lo:hi] = res.min_body_height
+        out["t_clear"][lo:hi] = res.t_clear
+        out["t_upright"][lo:hi] = res.t_upright
+        out["phi_end"][lo:hi] = res.final_state[:, 3]
         if progress is not None:
             progress(hi - lo)
-    return t_fall, fell, cause, clear
+    return out
 
 
 def _success(
@@ -283,6 +403,25 @@ def _success(
     # Compare with the horizon as the simulator forms it (a whole number of steps times dt), so
     # the longest horizon's successes are exactly the starts that did not fall.
     rows = [~fell | (t_fall > horizon_steps(T, dt) * dt) for T in horizons]
+    return np.stack(rows).astype(np.bool_)
+
+
+def _criterion_success(
+    criterion: str, run: dict[str, np.ndarray], horizons: tuple[float, ...], dt: float
+) -> np.ndarray:
+    """(H, n) success under ``criterion`` from the outcomes of :func:`_simulate_chunked`."""
+    if criterion == "com":
+        return _success(run["t_fall"], run["fell"], horizons, dt)
+    clear = np.minimum(run["t_clear"], np.where(run["fell"], run["t_fall"], np.inf))
+    rows = []
+    for i, T in enumerate(horizons):
+        t_end = horizon_steps(T, dt) * dt
+        t = (
+            clear
+            if criterion == "clear"
+            else np.where(clear <= t_end, clear, run["t_upright"][:, i])
+        )
+        rows.append(~(t <= t_end))
     return np.stack(rows).astype(np.bool_)
 
 
@@ -299,6 +438,8 @@ def evaluate_controller(
     dt_check: bool = False,
     confidence: float = 0.95,
     simulator: Simulator | None = None,
+    criterion: str = "com",
+    success: SuccessParams | None = None,
 ) -> Evaluation:
     """Simulate ``controller`` from every start and measure ROS@T (metric.md §2-§3).
 
@@ -318,11 +459,16 @@ def evaluate_controller(
     simulator : where the simulations run: a callable with the signature of
         :func:`hopper.integrate.simulate` (default), e.g. a Dask backend's ``simulate``, which
         returns the same bits.
+    criterion : the success criterion of ``success`` and of the headline figures
+        (``com``, ``clear``, ``upright``; metric.md §2); all three are measured.
+    success : thresholds of ``upright`` (default :class:`hopper.integrate.SuccessParams`).
 
     Returns
     -------
     :class:`Evaluation`.
     """
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion={criterion!r}; allowed: {', '.join(CRITERIA)}")
     model = model if model is not None else ModelParams()
     X = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
     if X.ndim != 2 or X.shape[1] != N_STATE or X.shape[0] == 0:
@@ -339,28 +485,30 @@ def evaluate_controller(
 
     sim = simulator if simulator is not None else simulate
     start = time.perf_counter()
-    t_fall, fell, cause, clear = _simulate_chunked(
-        X, controller, model=model, dt=dt, horizon=t_max, threads=threads, chunk_size=chunk_size,
-        progress=progress, simulator=sim,
+    run = _simulate_chunked(
+        X, controller, model=model, dt=dt, horizon=t_max, horizons=hs, threads=threads,
+        chunk_size=chunk_size, progress=progress, simulator=sim, success=success,
     )  # fmt: skip
-    success = _success(t_fall, fell, hs, dt)
+    t_fall, fell, cause, clear = run["t_fall"], run["fell"], run["cause"], run["clear"]
+    com_success = _success(t_fall, fell, hs, dt)
 
-    body_clear = success & (clear > 0.0)[None, :]
+    body_clear = com_success & (clear > 0.0)[None, :]
     for i, T in enumerate(hs):
         # Successes whose body touched the ground somewhere in the longer run: did it happen
         # before T?  Simulate those again to T.
-        redo = np.flatnonzero(success[i] & ~(clear > 0.0))
+        redo = np.flatnonzero(com_success[i] & ~(clear > 0.0))
         if redo.size and horizon_steps(T, dt) < horizon_steps(t_max, dt):
             res = sim(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads)
             body_clear[i, redo] = ~res.fell & (res.min_body_height > 0.0)
 
     t_half = fell_half = success_half = None
     if dt_check:
-        t_half, fell_half, _, _ = _simulate_chunked(
-            X, controller, model=model, dt=dt / 2, horizon=t_max, threads=threads,
-            chunk_size=chunk_size, progress=progress, simulator=sim,
+        half = _simulate_chunked(
+            X, controller, model=model, dt=dt / 2, horizon=t_max, horizons=hs, threads=threads,
+            chunk_size=chunk_size, progress=progress, simulator=sim, success=success,
         )  # fmt: skip
-        success_half = _success(t_half, fell_half, hs, dt / 2)
+        t_half, fell_half = half["t_fall"], half["fell"]
+        success_half = _criterion_success(criterion, half, hs, dt / 2)
     wall = time.perf_counter() - start
 
     return Evaluation(
@@ -372,7 +520,7 @@ def evaluate_controller(
         fell=fell,
         cause=cause,
         min_body_height=clear,
-        success=success,
+        success=_criterion_success(criterion, run, hs, dt),
         body_clear=body_clear,
         states_sha256=states_sha256(X),
         t_fall_half=t_half,
@@ -381,6 +529,10 @@ def evaluate_controller(
         confidence=confidence,
         threads=threads,
         wall_time=wall,
+        criterion=criterion,
+        t_clear=run["t_clear"],
+        t_upright=np.ascontiguousarray(run["t_upright"].T),
+        revolutions=(run["phi_end"] - X[:, 3]) / (2.0 * math.pi),
     )
 
 
@@ -390,6 +542,10 @@ def compare_evaluations(a: Evaluation, b: Evaluation, horizon: float | None = No
         raise ValueError(
             "the two evaluations were run on different starts; a paired comparison needs the "
             "same start set for both controllers"
+        )
+    if a.criterion != b.criterion:
+        raise ValueError(
+            f"the evaluations use different criteria ({a.criterion!r}, {b.criterion!r})"
         )
     T = a.horizons[a.index(horizon)]
     return paired_table(a.success[a.index(T)], b.success[b.index(T)])

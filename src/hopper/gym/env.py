@@ -33,8 +33,13 @@ with :class:`hopper.controllers.HeldControls`); there is no second copy of the p
   the simulator, exactly as the objective integrates it (trapezoidal rule on the sub-steps,
   stopping at the fall).  The rewards of an episode therefore sum to the simulator's
   ``reward_shaped`` for the same controls (up to the order of the additions).
-* Termination: a fall (whole-robot COM at or below the ground, or a non-finite state);
-  truncation: the horizon (5 s by default) reached without a fall.
+* Termination: a fall (whole-robot COM at or below the ground, or a non-finite state), or with
+  ``terminate_on="clear"`` the first contact of the hip or the body's far end with the ground
+  (metric.md §2 ``clear``); truncation: the horizon (5 s by default) reached without either.
+  With ``upright_bonus > 0`` every control step that stays inside the ``upright`` bounds
+  (|wrap(phi)| <= 0.5 rad, |x_dot_com| <= 1 m/s throughout the step) earns that much more reward
+  per second; ``info["upright"]`` at the end of an episode says whether it met the ``upright``
+  criterion (clear throughout, and upright through its last second).
 * Starts: the paper's drop distribution (§5.3, :func:`hopper.initial_conditions.sample_angles`)
   drawn with the environment's ``np_random``; ``reset(options={"body_angle": phi,
   "hip_angle": alpha})`` pins a start (for maps and for the frozen evaluation set), and
@@ -60,7 +65,15 @@ from gymnasium import spaces
 from hopper.controllers import HeldControls, NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
 from hopper.initial_conditions import drop_states, sample_angles
-from hopper.integrate import CAUSE_NAMES, CAUSE_NONE, RewardParams, horizon_steps, simulate
+from hopper.integrate import (
+    CAUSE_NAMES,
+    CAUSE_NONE,
+    STOP_ON,
+    RewardParams,
+    SuccessParams,
+    horizon_steps,
+    simulate,
+)
 from hopper.params import ModelParams
 from hopper.params import preset as preset_params
 from hopper.state import N_STATE
@@ -121,6 +134,10 @@ class HopperEnvConfig:
     reward : shaping of the reward (paper §3).
     u0_range : hip-torque range [N m] that the action's first entry spans.
     u1_range : leg-actuator velocity range [m/s] that the action's second entry spans.
+    terminate_on : ``"com"`` (the paper's fall) or ``"clear"`` (also hip or body contact).
+    upright_bonus : extra reward per second of a control step spent inside the ``upright``
+        bounds (0: the paper's reward alone).
+    success : thresholds of the ``upright`` criterion (metric.md §2).
     """
 
     control_dt: float = field(default=1e-3, metadata={"unit": "s"})
@@ -135,6 +152,11 @@ class HopperEnvConfig:
     u1_range: tuple[float, float] = field(
         default=_DEFAULT_SPEC.u1_range, metadata={"unit": "m/s", "source": "model.md §6"}
     )
+    terminate_on: str = field(default="com", metadata={"doc": "what ends an episode early"})
+    upright_bonus: float = field(
+        default=0.0, metadata={"unit": "1/s of upright time", "doc": "reward for being upright"}
+    )
+    success: SuccessParams = field(default_factory=SuccessParams)
 
     @classmethod
     def from_options(cls, *, reward: RewardParams | None = None, **options: Any) -> HopperEnvConfig:
@@ -148,6 +170,13 @@ class HopperEnvConfig:
             raise TypeError(f"model={self.model!r} must be a hopper.params.ModelParams")
         if not isinstance(self.reward, RewardParams):
             raise TypeError(f"reward={self.reward!r} must be a hopper.integrate.RewardParams")
+        if not isinstance(self.success, SuccessParams):
+            raise TypeError(f"success={self.success!r} must be a hopper.integrate.SuccessParams")
+        if self.terminate_on not in STOP_ON:
+            raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
+        b = self.upright_bonus
+        if not (isinstance(b, int | float) and math.isfinite(b) and b >= 0):
+            raise ValueError(f"upright_bonus={b!r} must be a finite number >= 0")
         for name in ("control_dt", "sim_dt"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -223,6 +252,9 @@ class HopperEnvConfig:
             "reward": self.reward.to_dict(),
             "u0_range": list(self.u0_range),
             "u1_range": list(self.u1_range),
+            "terminate_on": self.terminate_on,
+            "upright_bonus": self.upright_bonus,
+            "success": self.success.to_dict(),
             "observation": list(OBSERVATION_NAMES),
         }
 
@@ -281,6 +313,9 @@ class HopperBatch:
     t_fall : (n,) fall time [s] of the episode, ``inf`` while it has not fallen.
     cause : (n,) int8 cause of the fall (:data:`hopper.integrate.CAUSE_NAMES`).
     min_body_height : (n,) lowest hip or body-COM height of the episode so far [m].
+    t_clear : (n,) first ``clear`` violation of the episode [s], ``inf`` while none.
+    t_not_upright : (n,) end of the last control step [s] that left the ``upright`` bounds,
+        ``-inf`` while none.
     simulated_time : total simulated time [s] of all steps taken (up to the falls).
     """
 
@@ -302,6 +337,8 @@ class HopperBatch:
         self.t_fall = np.full(self.n, np.inf)
         self.cause = np.zeros(self.n, dtype=np.int8)
         self.min_body_height = np.full(self.n, np.inf)
+        self.t_clear = np.full(self.n, np.inf)
+        self.t_not_upright = np.full(self.n, -np.inf)
         self.simulated_time = 0.0
 
     def _rows(self, rows: np.ndarray | None) -> np.ndarray:
@@ -329,6 +366,20 @@ class HopperBatch:
         self.t_fall[r] = np.inf
         self.cause[r] = CAUSE_NONE
         self.min_body_height[r] = np.inf
+        self.t_clear[r] = np.inf
+        self.t_not_upright[r] = -np.inf
+
+    def upright(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """Whether the episodes of ``rows`` (default all) meet ``upright`` at their current time.
+
+        Clear throughout, and no control step of the last ``success.window`` seconds outside
+        the bounds (metric.md §2; the kernel checks every RK4 step of every control step).
+        """
+        r = slice(None) if rows is None else self._rows(rows)
+        t = self.steps[r] * self.config.control_dt
+        window = self.config.success.window
+        ok = ~np.isfinite(self.t_clear[r]) & (self.t_not_upright[r] <= t - window + 1e-12)
+        return ok & (t >= window - 1e-12)
 
     def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Observations (k, 9) of ``rows`` (default all)."""
@@ -372,12 +423,21 @@ class HopperBatch:
             reward=cfg.reward,
             weight_index=self._widx[:k],
             threads=self.threads,
+            upright_horizons=(cfg.control_dt,),
+            success=cfg.success,
+            stop_on=cfg.terminate_on,
         )
         fell = res.fell
         steps = self.steps[sel] + 1
+        t0 = (steps - 1) * cfg.control_dt
+        self.t_clear[sel] = np.minimum(self.t_clear[sel], t0 + res.t_clear)
+        left = np.isfinite(res.t_upright[:, 0])
+        self.t_not_upright[sel] = np.where(left, steps * cfg.control_dt, self.t_not_upright[sel])
+        reward = res.reward_shaped
+        if cfg.upright_bonus > 0.0:
+            reward = reward + cfg.upright_bonus * np.where(left | fell, 0.0, cfg.control_dt)
         truncated = ~fell & (steps >= self._max_steps)
         if fell.any():
-            t0 = (steps - 1) * cfg.control_dt
             self.t_fall[sel] = np.where(fell, t0 + res.t_fall, np.inf)
             self.cause[sel] = res.cause
         self.states[sel] = res.final_state
@@ -386,7 +446,7 @@ class HopperBatch:
         self.min_body_height[sel] = res.min_body_height
         self.done[sel] = fell | truncated
         self.simulated_time += float(res.reward_plain.sum())
-        return res.reward_shaped, fell, truncated
+        return reward, fell, truncated
 
 
 class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -406,8 +466,9 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
     -----
     ``info`` of :meth:`reset` and :meth:`step` holds ``t`` (time of the state [s]),
     ``t_fall`` (fall time [s], ``inf`` until a fall), ``cause`` (``"none"``,
-    ``"com_below_ground"`` or ``"nonfinite"``); :meth:`reset` adds ``body_angle`` and
-    ``hip_angle`` [rad] of the start.
+    ``"com_below_ground"``, ``"nonfinite"`` or ``"body_below_ground"``), ``upright``
+    (whether the episode meets the ``upright`` criterion at time ``t``); :meth:`reset` adds
+    ``body_angle`` and ``hip_angle`` [rad] of the start.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012  (gymnasium's convention)
@@ -450,6 +511,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
             "t": float(b.steps[0] * self.config.control_dt),
             "t_fall": float(b.t_fall[0]),
             "cause": CAUSE_NAMES[int(b.cause[0])],
+            "upright": bool(b.upright()[0]),
         }
 
     def reset(

@@ -319,7 +319,9 @@ def rollout_policy(
     -------
     dict with ``t_fall`` (n,) [s] (the horizon for starts that did not fall, as
     :func:`hopper.integrate.simulate` reports it), ``fell`` (n,) bool, ``cause`` (n,) int8,
-    ``reward_shaped`` (n,) [s] and ``min_body_height`` (n,) [m].
+    ``reward_shaped`` (n,) [s], ``min_body_height`` (n,) [m], ``t_clear`` (n,) [s] (first
+    ``clear`` violation, ``inf`` if none) and ``upright`` (n,) bool (the ``upright`` criterion
+    at the end of the episode).
     """
     cfg = config if config is not None else HopperEnvConfig()
     X = np.ascontiguousarray(np.asarray(starts, dtype=np.float64))
@@ -335,6 +337,8 @@ def rollout_policy(
         "cause": np.empty(n, dtype=np.int8),
         "reward_shaped": np.zeros(n),
         "min_body_height": np.empty(n),
+        "t_clear": np.empty(n),
+        "upright": np.empty(n, dtype=np.bool_),
     }
     horizon = cfg.max_steps * cfg.control_dt
     for lo in range(0, n, size):
@@ -357,6 +361,8 @@ def rollout_policy(
         out["cause"][lo:hi] = batch.cause
         out["reward_shaped"][lo:hi] = shaped
         out["min_body_height"][lo:hi] = batch.min_body_height
+        out["t_clear"][lo:hi] = batch.t_clear
+        out["upright"][lo:hi] = batch.upright() & ~fell
         if progress is not None:
             progress(hi - lo)
     return out
@@ -452,11 +458,13 @@ def _sb3_vec_env_class() -> type:
             rows = np.flatnonzero(done)
             if rows.size:
                 final = self._obs(rows)
+                up = self.batch.upright(rows)
                 for j, i in enumerate(rows):
                     infos[i] = {
                         "terminal_observation": final[j],
                         "TimeLimit.truncated": bool(truncated[i]),
                         "t_fall": float(self.batch.t_fall[i]),
+                        "upright": bool(up[j]),
                     }
                 self.episodes += rows.size
                 self._reset_rows(rows)

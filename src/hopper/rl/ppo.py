@@ -112,6 +112,13 @@ class PPOSettings:
     )
     threads: int = field(default=1, metadata={"doc": "simulator threads (0: all cores)"})
     torch_threads: int = field(default=1, metadata={"doc": "torch intra-op threads"})
+    terminate_on: str = field(
+        default="com",
+        metadata={"doc": "episode end: 'com' (the paper's fall) or 'clear' (body contact too)"},
+    )
+    upright_bonus: float = field(
+        default=0.0, metadata={"doc": "extra reward per second inside the upright bounds"}
+    )
 
     def __post_init__(self) -> None:
         _finite("sim_seconds", self.sim_seconds, low=0.0, strict=True)
@@ -206,6 +213,8 @@ def _env_config(settings: PPOSettings) -> Any:
         sim_dt=settings.sim_dt,
         horizon=settings.horizon,
         preset=settings.preset,
+        terminate_on=settings.terminate_on,
+        upright_bonus=settings.upright_bonus,
     )
 
 
