@@ -13,8 +13,8 @@ import math
 
 import numpy as np
 import pytest
-import reference_model as ref
 
+import reference_model as ref
 from hopper.analysis.ros import evaluate_controller, revolution_counts
 from hopper.controllers import make_controller
 from hopper.initial_conditions import drop_states, sample_starts
@@ -60,9 +60,7 @@ def test_first_violations_match_a_recomputation_from_the_trajectory(
 ) -> None:
     T = 3.0
     s = SuccessParams()
-    res = simulate(
-        drop_states(phi, alpha), make_controller(name), dt=DT, horizon=T, record_every=1
-    )
+    res = simulate(drop_states(phi, alpha), make_controller(name), dt=DT, horizon=T, record_every=1)
     assert res.trajectory is not None
     t_clear_ref, t_up_ref = _reference_times(res.trajectory, T, s)
     if math.isinf(t_clear_ref):
