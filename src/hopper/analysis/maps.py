@@ -193,6 +193,10 @@ def load_map(path: str | os.PathLike[str]) -> MapData:
         config = json.loads(str(z["config"][()])) if "config" in z else {}
     except json.JSONDecodeError as exc:
         raise ValueError(f"{p}: malformed 'config' ({exc})") from None
+    for name in sorted(needed | ({"success_b", "t_fall_b", "cause_b"} & set(z))):
+        kind = z[name].dtype.kind
+        if kind not in "biuf":
+            raise ValueError(f"{p}: array {name!r} has dtype {z[name].dtype}; expected numbers")
     try:
         return MapData(
             body_angle=z["body_angle"],

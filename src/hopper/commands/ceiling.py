@@ -40,7 +40,9 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    check_output_dir,
     model_from_args,
+    output_lock,
     warn,
 )
 from hopper.commands.evaluate import NamedController, named_controller, progress_bar
@@ -466,7 +468,19 @@ def run(args: argparse.Namespace) -> int:
     if args.evaluation is not None and args.pool is not None:
         raise CLIError("--pool", args.pool, "give either --evaluation DIR or --pool N, not both")
     out = Path(args.out) if args.out else Path("out") / f"ceiling_{nc.label.replace(':', '_')}"
+    check_output_dir("--out", out)
+    # One run at a time in an output directory: a second gets an error, not mixed progress.
+    with output_lock("--out", out):
+        return _study(args, settings, model, nc, out)
 
+
+def _study(
+    args: argparse.Namespace,
+    settings: CeilingSettings,
+    model: ModelParams,
+    nc: NamedController,
+    out: Path,
+) -> int:
     if args.evaluation is not None:
         pool = _from_evaluation(args.evaluation, nc, model, settings.horizon)
     else:

@@ -67,10 +67,11 @@ def check_horizon(option: str, horizon: float, dt: float, *, dt_option: str = "-
     return horizon
 
 
-def check_count(option: str, n: int, what: str = "starts") -> int:
-    """A count of simulations from 1 to :data:`MAX_STARTS`."""
+def check_count(option: str, n: int, what: str = "starts", *, value: Any = None) -> int:
+    """A count of simulations from 1 to :data:`MAX_STARTS` (``value``: what the user typed)."""
     if not 1 <= n <= MAX_STARTS:
-        raise CLIError(option, n, f"must be a number of {what} from 1 to {MAX_STARTS:,}")
+        shown = n if value is None else f"{value} ({n:,} {what})"
+        raise CLIError(option, shown, f"must be a number of {what} from 1 to {MAX_STARTS:,}")
     return n
 
 

@@ -37,6 +37,9 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    check_count,
+    check_horizon,
+    check_output_dir,
     model_from_args,
     positive_float,
     resolve_controller,
@@ -179,8 +182,7 @@ def starts_from_args(args: argparse.Namespace, model: ModelParams) -> StartSet:
             )
         return StartSet(st.body_angle, st.hip_angle, st.states, st.describe())
     if args.n is not None:
-        if args.n < 1:
-            raise CLIError("--n", args.n, "must be a positive number of starts")
+        check_count("--n", args.n)
         seed = 0 if args.seed is None else args.seed
         if seed < 0:
             raise CLIError("--seed", seed, "must be a non-negative integer")
@@ -261,11 +263,14 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
         yield backend.simulate
 
 
-def check_numerics(args: argparse.Namespace, horizons: tuple[float, ...]) -> None:
+def check_numerics(
+    args: argparse.Namespace, horizons: tuple[float, ...], *, horizon_option: str = "--horizon"
+) -> None:
     positive_float("--dt", args.dt)
     if args.threads < 0:
         raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
     for T in horizons:
+        check_horizon(horizon_option, T, args.dt)
         try:
             horizon_steps(T, args.dt)
         except ValueError:
@@ -432,8 +437,11 @@ def run(args: argparse.Namespace) -> int:
     a = named_controller(args.controller, args.weights)
     b = controller_from_spec(args.compare, option="--compare") if args.compare else None
     horizons = _horizons(args)
-    check_numerics(args, horizons)
+    check_numerics(args, horizons[:1])
+    check_numerics(args, horizons[1:], horizon_option="--horizons")
     starts = starts_from_args(args, model)
+    if args.out:
+        check_output_dir("--out", args.out)
 
     controllers = [a] if b is None else [a, b]
     total = starts.n * len(controllers) * (2 if args.dt_check else 1)

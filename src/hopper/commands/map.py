@@ -19,6 +19,8 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    check_count,
+    check_output_dir,
     model_from_args,
     positive_float,
 )
@@ -70,9 +72,11 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(
             "--grid", args.grid, "must be NBODYxNHIP with positive counts, e.g. 180x90"
         ) from None
+    check_count("--grid", grid[0] * grid[1], "cells", value=args.grid)
     horizon = positive_float("--horizon", args.horizon)
     check_numerics(args, (horizon,))
     out = Path(args.out) if args.out else Path("out") / f"map_{a.label.replace(':', '_')}"
+    check_output_dir("--out", out)
 
     total = grid[0] * grid[1] * (1 if b is None else 2)
     with (

@@ -18,7 +18,12 @@ import importlib
 import json
 from pathlib import Path
 
-from hopper.commands.common import CLIError
+from hopper.commands.common import CLIError, check_output_dir, check_output_file
+
+#: Resolution limits of redrawn pictures [dots per inch].
+DPI_RANGE = (10, 1200)
+#: Picture formats a redrawn picture may have.
+PICTURE_FORMATS = (".png", ".pdf", ".svg")
 
 #: Targets provided by their own modules (``hopper.commands.plot_<name>``), added if present.
 EXTRA_TARGETS = ("learning-curve",)
@@ -69,9 +74,10 @@ def run_map(args: argparse.Namespace) -> int:
         data = load_map(src)
     except ValueError as exc:
         raise CLIError("DIR", args.dir, str(exc)) from None
-    if args.dpi < 10:
-        raise CLIError("--dpi", args.dpi, "must be at least 10")
+    if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
+        raise CLIError("--dpi", args.dpi, f"must lie in [{DPI_RANGE[0]}, {DPI_RANGE[1]}]")
     out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
+    check_output_dir("--out" if args.out else "DIR", out)
     pictures = save_map_figures(data, out, dpi=args.dpi)
     print(f"wrote {pictures['map']}, {pictures['tf_map']}")
     return 0
@@ -109,11 +115,20 @@ def run_survival(args: argparse.Namespace) -> int:
         keys = ["survival", "survival_b"] + [f"survival_{k}" for k in range(2, len(labels))]
         curves = [(lab, times, z[k]) for lab, k in zip(labels, keys, strict=False)]
         horizons = [float(h) for h in z["horizons"]]
+        for lab, t, surv in curves:
+            if t.ndim != 1 or surv.shape != t.shape or t.dtype.kind != "f":
+                raise ValueError(
+                    f"{path}: survival curve of {lab!r} has shape {surv.shape}, its times "
+                    f"{t.shape} ({t.dtype}); expected equal 1-D float arrays"
+                )
     except ValueError as exc:
         raise CLIError("DIR", args.dir, str(exc)) from None
     except (KeyError, json.JSONDecodeError) as exc:
         raise CLIError("DIR", args.dir, f"not a results.npz of `hopper evaluate` ({exc})") from None
     out = Path(args.out) if args.out else path.parent / "survival.png"
+    if out.suffix.lower() not in PICTURE_FORMATS:
+        raise CLIError("--out", out, f"the file must end in one of {PICTURE_FORMATS}")
+    check_output_file("--out" if args.out else "DIR", out)
     fig = plot_survival(curves, horizons=horizons, log_scale=args.log)
     save_figure(fig, out)
     print(f"wrote {out}")

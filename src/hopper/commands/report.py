@@ -24,7 +24,14 @@ import numpy as np
 
 from hopper.analysis.maps import DEFAULT_GRID, MapData, compute_map, parse_grid
 from hopper.analysis.ros import Evaluation, evaluate_controller, json_ready
-from hopper.commands.common import CLIError, add_model_options, model_from_args, warn
+from hopper.commands.common import (
+    CLIError,
+    add_model_options,
+    check_count,
+    check_output_dir,
+    model_from_args,
+    warn,
+)
 from hopper.commands.evaluate import (
     NamedController,
     StartSet,
@@ -266,18 +273,20 @@ def run(args: argparse.Namespace) -> int:
     horizons = parse_horizons(args.horizons)
     if not horizons:
         raise CLIError("--horizons", args.horizons, "name at least one horizon")
-    check_numerics(args, horizons)
+    check_numerics(args, horizons, horizon_option="--horizons")
     for opt in ("strobe_duration", "strobe_interval"):
         v = getattr(args, opt)
         if not v > 0:
             raise CLIError("--" + opt.replace("_", "-"), v, "must be a positive number of seconds")
-    check_numerics(args, (args.strobe_duration,))
+    check_numerics(args, (args.strobe_duration,), horizon_option="--strobe-duration")
     try:
         grid = parse_grid(args.grid)
     except ValueError:
         raise CLIError("--grid", args.grid, "must be NBODYxNHIP, e.g. 180x90") from None
+    if not args.no_map:
+        check_count("--grid", grid[0] * grid[1], "cells", value=args.grid)
     starts = starts_from_args(args, model)
-    out = Path(args.out)
+    out = check_output_dir("--out", args.out)
     data_dir = out / "data"
     dt_check = not args.no_dt_check
 

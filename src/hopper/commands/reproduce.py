@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hopper.commands.common import CLIError
+from hopper.commands.common import CLIError, check_output_dir, output_lock
 
 DEFAULT_OUT = "out/reproduce"
 
@@ -107,9 +107,7 @@ def _settings(args: argparse.Namespace) -> Any:
         )
     if args.workers < 0:
         raise CLIError("--workers", args.workers, "must be 0 (every core) or a positive count")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise CLIError("--out", args.out, "is a file; name a directory")
+    check_output_dir("--out", args.out)
     return ReproduceSettings(
         method=args.method,
         budget=args.budget,
@@ -120,10 +118,7 @@ def _settings(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hopper.analysis.ros import json_ready
-    from hopper.io import to_json
-    from hopper.reproduce import network_train_config, reproduce, wall_time
-    from hopper.train import TrainingInterrupted
+    from hopper.reproduce import network_train_config
 
     settings = _settings(args)
     if settings.method == "ppo":
@@ -144,6 +139,17 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CLIError("--method", settings.method, str(exc)) from None
     out = Path(args.out)
+    # One run at a time in an output directory: a second gets an error, not mixed files.
+    with output_lock("--out", out):
+        return _run(args, settings, out)
+
+
+def _run(args: argparse.Namespace, settings: Any, out: Path) -> int:
+    from hopper.analysis.ros import json_ready
+    from hopper.io import to_json
+    from hopper.reproduce import reproduce, wall_time
+    from hopper.train import TrainingInterrupted
+
     try:
         report = reproduce(
             settings, out, progress=_StderrProgress(), train_progress=sys.stderr.isatty()

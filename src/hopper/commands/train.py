@@ -20,7 +20,7 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from hopper.commands.common import CLIError
+from hopper.commands.common import CLIError, check_output_dir, output_lock
 
 _DESCRIPTION = textwrap.fill(
     "Learn a network controller with the recipe of Tedrake & Seung 2002 §5: pretrain to "
@@ -125,15 +125,23 @@ def _record_resume(out: Path, old: Any, new: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = check_output_dir("--out", args.out)
+    if args.resume and not (out / "checkpoint" / "latest.json").exists():
+        raise CLIError("--resume", str(out), "no checkpoint in this run directory")
+    if not args.resume:
+        _cli_config(args, None)  # the whole configuration, before the directory is made
+    # One run at a time in a run directory: a second gets an error, not mixed files.
+    with output_lock("--out", out):
+        return _run(args, out)
+
+
+def _run(args: argparse.Namespace, out: Path) -> int:
     from hopper.config import ConfigError, TrainConfig, diff_keys
     from hopper.io import read_json
     from hopper.train import Trainer, TrainingInterrupted
 
-    out = Path(args.out)
     saved: dict[str, Any] | None = None
     if args.resume:
-        if not (out / "checkpoint" / "latest.json").exists():
-            raise CLIError("--resume", str(out), "no checkpoint in this run directory")
         try:
             saved = read_json(out / "config.json")["config"]
             saved_cfg = TrainConfig.from_dict(saved)
