@@ -52,7 +52,7 @@ function drawMap() {
   }
   if ($("marks").checked && D.recorded) {
     mctx.fillStyle = "rgba(220,40,40,0.85)";
-    const s = Math.max(1, Math.round(CELL / 3));
+    const s = Math.max(2, Math.round(CELL / 3));
     for (const [i, j] of D.recorded) mctx.fillRect(cellX(i) + (CELL - s) / 2, cellY(j) + (CELL - s) / 2, s, s);
   }
   if (current) {
@@ -239,6 +239,8 @@ function drawSurvival() {
   ctx.save(); ctx.translate(14, m.t + h / 2); ctx.rotate(-PI / 2); ctx.fillText("S(t): fraction still up", 0, 0); ctx.restore();
   ctx.strokeStyle = "#000"; ctx.strokeRect(m.l + 0.5, m.t + 0.5, w, h);
   const colours = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf"], dashes = [[], [6, 4], [2, 3], [8, 3, 2, 3]];
+  ctx.fillStyle = "rgba(255,255,255,0.85)";
+  ctx.fillRect(m.l + 6, m.t + h - 26 - 18 * (S.length - 1), 300, 18 * S.length + 6);
   S.forEach((c, k) => {
     ctx.strokeStyle = colours[k % colours.length]; ctx.setLineDash(dashes[k % dashes.length]); ctx.lineWidth = 1.8;
     ctx.beginPath(); ctx.moveTo(X(c.t[0]), Y(c.s[0]));
