@@ -64,13 +64,32 @@ def leg_force(r: float, r_dot: float, a: float, p: np.ndarray) -> float:
     Fixed stop: the stop sits at ``r = r_s0`` and the actuator preloads the spring; the force
     ``K_L a`` is continuous across the stop.
     """
+    return leg_force_in(r, r_dot, a, leg_compressed(r, a, p), p)
+
+
+@njit(cache=True)
+def leg_compressed(r: float, a: float, p: np.ndarray) -> bool:
+    """Whether the leg spring acts (model.md §3): ``d = r_s0 - r + a > 0`` (series arrangement),
+    ``r < r_s0`` (fixed stop); otherwise the mechanical stop acts."""
+    if p[P_LEG_ARRANGEMENT] == LEG_FIXED_STOP:
+        return r < p[P_rs0]
+    return p[P_rs0] - r + a > 0.0
+
+
+@njit(cache=True)
+def leg_force_in(r: float, r_dot: float, a: float, compressed: bool, p: np.ndarray) -> float:
+    """Leg force F_K [N] on the branch ``compressed`` (spring) or not (stop), model.md §3.
+
+    :func:`leg_force` picks the branch from the state; an event-locating integrator keeps it
+    fixed between events, so that each step integrates one smooth vector field.
+    """
     r_s0 = p[P_rs0]
     if p[P_LEG_ARRANGEMENT] == LEG_FIXED_STOP:
-        if r < r_s0:
+        if compressed:
             return p[P_KL] * (r_s0 - r + a)
         return p[P_KL] * a + p[P_KL2] * (r_s0 - r) - p[P_BL2] * r_dot
     d = r_s0 - r + a
-    if d > 0.0:
+    if compressed:
         return p[P_KL] * d
     return p[P_KL2] * d - p[P_BL2] * r_dot
 
@@ -85,13 +104,41 @@ def ground_force(
     one-sided vertical spring-damper (the ground never pulls).  Anchored law (Raibert 1984): a 2-D
     spring-damper anchored at the touchdown point ``x_td``.
     """
-    if y_ft >= 0.0:
+    contact = not y_ft >= 0.0
+    pushing = ground_push(y_ft, y_ft_dot, p) > 0.0
+    return ground_force_in(x_ft, y_ft, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
+
+
+@njit(cache=True)
+def ground_push(y_ft: float, y_ft_dot: float, p: np.ndarray) -> float:
+    """The vertical spring-damper force ``-K_G y_ft - B_G y_ft_dot`` [N] (model.md §3).
+
+    Tedrake's one-sided ground pushes only while it is positive.
+    """
+    return -p[P_KG] * y_ft - p[P_BG] * y_ft_dot
+
+
+@njit(cache=True)
+def ground_force_in(
+    x_ft: float,
+    y_ft: float,
+    x_ft_dot: float,
+    y_ft_dot: float,
+    x_td: float,
+    contact: bool,
+    pushing: bool,
+    p: np.ndarray,
+) -> tuple[float, float]:
+    """Ground force ``(F_x, F_y)`` [N] on given branches: ``contact`` (else zero) and, for
+    Tedrake's one-sided law, ``pushing`` (else ``F_y = 0``); see :func:`ground_force`."""
+    if not contact:
         return 0.0, 0.0
     K_G = p[P_KG]
     B_G = p[P_BG]
     if p[P_GROUND_LAW] == GROUND_ANCHORED:
         return -K_G * (x_ft - x_td) - B_G * x_ft_dot, -K_G * y_ft - B_G * y_ft_dot
-    return -B_G * x_ft_dot, max(-K_G * y_ft - B_G * y_ft_dot, 0.0)
+    f_y = ground_push(y_ft, y_ft_dot, p)
+    return -B_G * x_ft_dot, f_y if pushing else 0.0
 
 
 @njit(cache=True)
@@ -104,6 +151,37 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     u0 : hip torque [N m]; ``u1`` : leg actuator velocity [m/s].
     p : (N_PARAMS,) packed :class:`hopper.params.ModelParams`.
     out : (12,) written with ``dx/dt``.
+    """
+    a = x[10]
+    # Actuator a_dot = u1, held inside [a_min, a_max] (model.md §1).
+    if (a >= p[P_A_MAX] and u1 > 0.0) or (a <= p[P_A_MIN] and u1 < 0.0):
+        a_dot = 0.0
+    else:
+        a_dot = u1
+    contact = not x[1] >= 0.0
+    pushing = ground_push(x[1], x[6], p) > 0.0
+    compressed = leg_compressed(x[4], a, p)
+    state_derivative_in(x, u0, a_dot, contact, pushing, compressed, p, out)
+
+
+@njit(cache=True)
+def state_derivative_in(
+    x: np.ndarray,
+    u0: float,
+    a_dot: float,
+    contact: bool,
+    pushing: bool,
+    compressed: bool,
+    p: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Time derivative of one state on given branches of the piecewise-smooth vector field.
+
+    :func:`state_derivative` reads the branches off the state; an event-locating integrator
+    (:mod:`hopper.adaptive`) holds them fixed between events, so each step sees one smooth
+    field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``contact``:
+    the ground acts (``y_ft < 0``); ``pushing``: Tedrake's one-sided vertical force is on;
+    ``compressed``: the leg spring acts rather than the stop (model.md §1, §3).
     """
     M = p[P_M]
     m = p[P_m]
@@ -134,8 +212,8 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     sd = sp * ct - cp * st
     cd = cp * ct + sp * st
 
-    F_K = leg_force(r, r_dot, a, p)
-    F_x, F_y = ground_force(x_ft, y_ft, x_ft_dot, y_ft_dot, x_td, p)
+    F_K = leg_force_in(r, r_dot, a, compressed, p)
+    F_x, F_y = ground_force_in(x_ft, y_ft, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
     tau = u0
 
     mu = M * r + m * r1
@@ -205,13 +283,9 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     out[7] = q3
     out[8] = q4
     out[9] = q5
-    # Actuator a_dot = u1, held inside [a_min, a_max] (model.md §1).
-    if (a >= p[P_A_MAX] and u1 > 0.0) or (a <= p[P_A_MIN] and u1 < 0.0):
-        out[10] = 0.0
-    else:
-        out[10] = u1
+    out[10] = a_dot
     # The ground-spring anchor follows the foot in flight and stays put in contact.
-    out[11] = x_ft_dot if y_ft >= 0.0 else 0.0
+    out[11] = 0.0 if contact else x_ft_dot
 
 
 @njit(cache=True)
