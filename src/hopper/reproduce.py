@@ -542,7 +542,7 @@ def _train_ppo(ctx: _Context) -> dict[str, Any]:
 
 def _train_network(ctx: _Context) -> dict[str, Any]:
     from hopper.config import TrainConfig, diff_keys
-    from hopper.train import Trainer
+    from hopper.train import CheckpointError, Trainer
     from hopper.weights import load_weights, save_weights
 
     cfg = network_train_config(ctx.settings)
@@ -558,7 +558,14 @@ def _train_network(ctx: _Context) -> dict[str, Any]:
             resume = False
     if not resume:
         _fresh_dir(run_dir)
-    result = Trainer(cfg, run_dir, progress=ctx.train_progress).run(resume=resume)
+    try:
+        result = Trainer(cfg, run_dir, progress=ctx.train_progress).run(resume=resume)
+    except CheckpointError:
+        if not resume:
+            raise
+        # A damaged checkpoint (a killed copy, a full disk): the run starts afresh.
+        _fresh_dir(run_dir)
+        result = Trainer(cfg, run_dir, progress=ctx.train_progress).run(resume=False)
     tr = result.report["training"]
     w, spec, meta = load_weights(run_dir / "learned.npz")
     info = {

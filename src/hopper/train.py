@@ -184,6 +184,10 @@ class TrainingInterrupted(Exception):  # noqa: N818 - an outcome, not an error
         self.stage = stage
 
 
+class CheckpointError(ValueError):
+    """The checkpoint a resumed run needs is missing, truncated or of another format."""
+
+
 @dataclass
 class TrainResult:
     """What a finished run produced."""
@@ -716,10 +720,19 @@ class Trainer:
                 shutil.rmtree(old, ignore_errors=True)
 
     def _load_checkpoint(self) -> None:
+        try:
+            self._read_checkpoint()
+        except (ValueError, KeyError, TypeError, OSError) as exc:
+            raise CheckpointError(
+                f"the checkpoint in {self.checkpoint_dir} is damaged or incomplete ({exc}); "
+                "start the run afresh in another directory"
+            ) from None
+
+    def _read_checkpoint(self) -> None:
         pointer = self.checkpoint_dir / "latest.json"
         if not pointer.exists():
             raise ValueError(f"{self.out}: no checkpoint to resume from")
-        d = self.checkpoint_dir / read_json(pointer)["dir"]
+        d = self.checkpoint_dir / str(read_json(pointer)["dir"])
         state = read_json(d / "state.json")
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{d}: not a checkpoint of format {CHECKPOINT_FORMAT!r}")

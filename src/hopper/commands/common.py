@@ -101,15 +101,53 @@ def _existing_ancestor(option: str, path: Path) -> Path:
     return parent
 
 
-def check_output_dir(option: str, value: str | os.PathLike[str]) -> Path:
+#: Files that show which command wrote a directory (any one of them suffices).
+DIRECTORY_MARKERS: dict[str, tuple[str, ...]] = {
+    "simulate": ("trajectory.npz",),
+    "evaluate": ("summary.json", "results.npz"),
+    "train": ("checkpoint", "log.jsonl", "starts.npz"),
+    "reproduce": ("steps",),
+    "report": ("data/evaluation",),
+}
+#: Commands whose outputs share file names (config.json, report.md): one must not overwrite
+#: the other's directory.
+CONFLICTS: dict[str, frozenset[str]] = {
+    "simulate": frozenset({"evaluate", "train"}),
+    "evaluate": frozenset({"simulate", "train"}),
+    "train": frozenset({"simulate", "evaluate", "reproduce", "report"}),
+    "reproduce": frozenset({"train", "report"}),
+    "report": frozenset({"train", "reproduce"}),
+}
+
+
+def directory_owner(path: Path) -> str | None:
+    """The command whose outputs ``path`` holds, judged by :data:`DIRECTORY_MARKERS`."""
+    for command, markers in DIRECTORY_MARKERS.items():
+        if any((path / m).exists() for m in markers):
+            return command
+    return None
+
+
+def check_output_dir(
+    option: str, value: str | os.PathLike[str], *, command: str | None = None
+) -> Path:
     """An output directory that exists and is writable, or can be created (nothing is made).
 
-    Call it before anything is simulated, so a bad ``--out`` fails in an instant.
+    With ``command``, a directory holding another command's outputs whose file names this one
+    would overwrite (``config.json``, ``report.md``) is refused.  Call it before anything is
+    simulated, so a bad ``--out`` fails in an instant.
     """
     path = Path(value)
     if path.exists():
         if not path.is_dir():
             raise CLIError(option, path, "must be a directory (it is an existing file)")
+        owner = directory_owner(path) if command is not None else None
+        if command is not None and owner in CONFLICTS.get(command, ()):
+            raise CLIError(
+                option, path,
+                f"holds the output of hopper {owner}, which hopper {command} would overwrite; "
+                "name another directory",
+            )  # fmt: skip
         _probe_directory(option, path, path)
     else:
         _probe_directory(option, path, _existing_ancestor(option, path))

@@ -441,7 +441,7 @@ def run(args: argparse.Namespace) -> int:
     check_numerics(args, horizons[1:], horizon_option="--horizons")
     starts = starts_from_args(args, model)
     if args.out:
-        check_output_dir("--out", args.out)
+        check_output_dir("--out", args.out, command="evaluate")
 
     controllers = [a] if b is None else [a, b]
     total = starts.n * len(controllers) * (2 if args.dt_check else 1)

@@ -286,7 +286,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_map:
         check_count("--grid", grid[0] * grid[1], "cells", value=args.grid)
     starts = starts_from_args(args, model)
-    out = check_output_dir("--out", args.out)
+    out = check_output_dir("--out", args.out, command="report")
     data_dir = out / "data"
     dt_check = not args.no_dt_check
 

@@ -107,7 +107,7 @@ def _settings(args: argparse.Namespace) -> Any:
         )
     if args.workers < 0:
         raise CLIError("--workers", args.workers, "must be 0 (every core) or a positive count")
-    check_output_dir("--out", args.out)
+    check_output_dir("--out", args.out, command="reproduce")
     return ReproduceSettings(
         method=args.method,
         budget=args.budget,

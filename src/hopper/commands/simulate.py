@@ -390,7 +390,7 @@ def format_summary(run: Run) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    out_dir = check_output_dir("--out", args.out) if args.out else None
+    out_dir = check_output_dir("--out", args.out, command="simulate") if args.out else None
     run = run_from_args(args)
     written: list[Path] = []
     if out_dir is not None:

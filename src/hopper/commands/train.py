@@ -125,7 +125,7 @@ def _record_resume(out: Path, old: Any, new: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = check_output_dir("--out", args.out)
+    out = check_output_dir("--out", args.out, command="train")
     if args.resume and not (out / "checkpoint" / "latest.json").exists():
         raise CLIError("--resume", str(out), "no checkpoint in this run directory")
     if not args.resume:
@@ -138,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, out: Path) -> int:
     from hopper.config import ConfigError, TrainConfig, diff_keys
     from hopper.io import read_json
-    from hopper.train import Trainer, TrainingInterrupted
+    from hopper.train import CheckpointError, Trainer, TrainingInterrupted
 
     saved: dict[str, Any] | None = None
     if args.resume:
@@ -177,6 +177,8 @@ def _run(args: argparse.Namespace, out: Path) -> int:
     except TrainingInterrupted as exc:
         print(f"hopper train: {exc}; continue with --resume", file=sys.stderr)
         return 130
+    except CheckpointError as exc:
+        raise CLIError("--resume", str(out), str(exc)) from None
     except ConfigError as exc:
         raise CLIError(f"config key {exc.key}", repr(exc.value), exc.allowed) from None
     except ConnectionError as exc:
