@@ -33,7 +33,7 @@ from hopper.initial_conditions import (
     drop_states,
     sample_starts,
 )
-from hopper.integrate import CAUSE_NAMES, simulate
+from hopper.integrate import simulate
 from hopper.params import ModelParams, preset
 from hopper.starts import read_start_angles, read_starts
 
@@ -270,7 +270,7 @@ def test_summary_figures(evaluation) -> None:  # type: ignore[no-untyped-def]
         assert s["area_ci_high"] == pytest.approx(s["ros_ci_high"] * START_AREA)
         assert s["rmst"] == pytest.approx(np.mean(np.minimum(ev.t_fall, T)))
         assert sum(s["failures_by_cause"].values()) == s["failures"] == 200 - k
-        assert set(s["failures_by_cause"]) == set(CAUSE_NAMES[1:])
+        assert set(s["failures_by_cause"]) == {"com_below_ground", "nonfinite"}
         assert s["body_clear_successes"] <= k
     d = json.loads(json.dumps(ev.to_dict()))
     for key in ("n", "successes", "ros", "ros_ci_low", "ros_ci_high", "rmst"):

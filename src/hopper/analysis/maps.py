@@ -12,8 +12,11 @@ Saved layout (``DIR/map.npz`` with ``DIR/map.json`` beside it):
 * ``body_angle`` (n_body,), ``hip_angle`` (n_hip,): the cell centres [rad];
 * ``success`` (n_body, n_hip) bool, ``t_fall`` (n_body, n_hip) [s], ``cause`` (n_body, n_hip)
   int8 for controller A; ``success_b``, ``t_fall_b``, ``cause_b`` for B if compared;
+* ``success_com``, ``success_clear``, ``success_upright`` (n_body, n_hip) bool: A's success
+  under each criterion of metric.md §2 (``success`` is the one named by ``config["criterion"]``,
+  and ``t_fall`` its time of failure, T where it did not fail); absent in older maps;
 * ``config``: 0-d unicode JSON, the same as ``map.json`` (controllers, model, dt, horizon, grid,
-  provenance).
+  criterion, provenance).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from hopper.initial_conditions import (
     drop_states,
     grid_angles,
 )
+from hopper.integrate import CRITERIA
 from hopper.io import provenance, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
 
@@ -65,7 +69,10 @@ class MapData:
     hip_angle : (n_hip,) cell centres in phi - theta [rad].
     success, t_fall, cause : (n_body, n_hip) outcomes of A at ``horizon``.
     success_b, t_fall_b, cause_b : the same for B, or None.
-    config : controllers (``controller``, ``compare``), ``model``, ``dt``, ``horizon``, ``grid``.
+    config : controllers (``controller``, ``compare``), ``model``, ``dt``, ``horizon``, ``grid``,
+        ``criterion`` (of ``success``; ``com`` when absent).
+    criteria_success : A's (n_body, n_hip) success under each criterion (``com``, ``clear``,
+        ``upright``), or None.
     """
 
     body_angle: np.ndarray
@@ -77,6 +84,7 @@ class MapData:
     success_b: np.ndarray | None = None
     t_fall_b: np.ndarray | None = None
     cause_b: np.ndarray | None = None
+    criteria_success: dict[str, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         shape = (self.body_angle.shape[0], self.hip_angle.shape[0])
@@ -86,6 +94,14 @@ class MapData:
                 raise ValueError(f"{name} has shape {v.shape}; expected {shape} (n_body, n_hip)")
         if (self.success_b is None) != (self.t_fall_b is None):
             raise ValueError("success_b and t_fall_b must be given together")
+        for name, v in (self.criteria_success or {}).items():
+            if name not in CRITERIA or v.shape != shape:
+                raise ValueError(f"criteria_success[{name!r}] must be one of {CRITERIA}, {shape}")
+
+    @property
+    def criterion(self) -> str:
+        """The success criterion of ``success`` (metric.md §2)."""
+        return str(self.config.get("criterion", "com"))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -155,6 +171,7 @@ class MapData:
             success_b=other.success,
             t_fall_b=other.t_fall,
             cause_b=other.cause,
+            criteria_success=self.criteria_success,
         )
 
     def save(self, directory: str | os.PathLike[str]) -> Path:
@@ -170,6 +187,8 @@ class MapData:
         if self.success_b is not None:
             assert self.t_fall_b is not None and self.cause_b is not None
             arrays.update(success_b=self.success_b, t_fall_b=self.t_fall_b, cause_b=self.cause_b)
+        for name, v in (self.criteria_success or {}).items():
+            arrays[f"success_{name}"] = v
         config = dict(self.config)
         config.setdefault("provenance", provenance())
         config = json_ready(config)
@@ -208,6 +227,10 @@ def load_map(path: str | os.PathLike[str]) -> MapData:
             success_b=z["success_b"].astype(np.bool_) if "success_b" in z else None,
             t_fall_b=z.get("t_fall_b"),
             cause_b=z.get("cause_b"),
+            criteria_success={
+                c: z[f"success_{c}"].astype(np.bool_) for c in CRITERIA if f"success_{c}" in z
+            }
+            or None,
         )
     except ValueError as exc:
         raise ValueError(f"{p}: {exc}") from None
@@ -224,7 +247,8 @@ def _one_map(
     threads: int,
     progress: ProgressCallback | None,
     simulator: Simulator | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    criterion: str = "com",
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     # Rows follow phi and columns follow phi - theta, so arrays index as [i_body, j_hip].
     states = drop_states(phi[:, None], alpha[None, :], model).reshape(-1, 12)
     ev = evaluate_controller(
@@ -236,9 +260,12 @@ def _one_map(
         threads=threads,
         progress=progress,
         simulator=simulator,
+        criterion=criterion,
     )
     shape = (phi.size, alpha.size)
-    return ev.success[0].reshape(shape), ev.t_fall.reshape(shape), ev.cause.reshape(shape)
+    t_fail = np.minimum(ev.failure_time(criterion), ev.horizon)
+    by = {c: ev.success_for(c).reshape(shape) for c in ev.criteria}
+    return ev.success[0].reshape(shape), t_fail.reshape(shape), ev.cause.reshape(shape), by
 
 
 def compute_map(
@@ -253,6 +280,7 @@ def compute_map(
     progress: ProgressCallback | None = None,
     labels: tuple[str | None, str | None] = (None, None),
     simulator: Simulator | None = None,
+    criterion: str = "com",
 ) -> MapData:
     """Simulate every cell centre of the grid under ``controller`` (and ``compare``).
 
@@ -268,6 +296,8 @@ def compute_map(
     labels : names to show for A and B (default: the controllers' names).
     simulator : where the simulations run (default :func:`hopper.integrate.simulate`; a Dask
         backend's ``simulate`` gives the same bits).
+    criterion : success criterion of ``success`` and ``t_fall`` (metric.md §2); A's success
+        under all three is kept in ``criteria_success``.
 
     Returns
     -------
@@ -283,11 +313,12 @@ def compute_map(
         "threads": threads,
         "progress": progress,
         "simulator": simulator,
+        "criterion": criterion,
     }
-    s_a, t_a, c_a = _one_map(controller, phi, alpha, **opts)  # type: ignore[arg-type]
+    s_a, t_a, c_a, by_a = _one_map(controller, phi, alpha, **opts)  # type: ignore[arg-type]
     s_b = t_b = c_b = None
     if compare is not None:
-        s_b, t_b, c_b = _one_map(compare, phi, alpha, **opts)  # type: ignore[arg-type]
+        s_b, t_b, c_b, _ = _one_map(compare, phi, alpha, **opts)  # type: ignore[arg-type]
 
     def _desc(c: Controller, label: str | None) -> dict[str, Any]:
         d = c.to_dict()
@@ -301,6 +332,8 @@ def compute_map(
         "model": model.to_dict(),
         "dt": float(dt),
         "horizon": float(horizon),
+        "criterion": criterion,
+        "fraction_by_criterion": {c: float(np.mean(v)) for c, v in by_a.items()},
         "grid": [int(n_body), int(n_hip)],
         "body_angle_range": list(BODY_ANGLE_RANGE),
         "hip_angle_range": list(HIP_ANGLE_RANGE),
@@ -318,6 +351,7 @@ def compute_map(
         success_b=s_b,
         t_fall_b=t_b,
         cause_b=c_b,
+        criteria_success=by_a,
     )
 
 

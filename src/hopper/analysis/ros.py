@@ -38,7 +38,6 @@ from hopper.controllers import Controller
 from hopper.initial_conditions import START_AREA
 from hopper.integrate import (
     CAUSE_NAMES,
-    CAUSE_NONE,
     CRITERIA,
     SimulationResult,
     SuccessParams,
@@ -73,6 +72,14 @@ def states_sha256(states: np.ndarray) -> str:
     """SHA-256 of a batch of initial states (float64, C order): identifies a start set."""
     a = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
     return hashlib.sha256(a.tobytes()).hexdigest()
+
+
+#: One line per success criterion (metric.md §2), for reports.
+CRITERION_TEXT = {
+    "com": "the whole-robot COM stays above the ground and the state finite on [0, T]",
+    "clear": "com, and the hip and the body's far end stay above the ground on [0, T]",
+    "upright": "clear, and |φ| ≤ 0.5 rad and |ẋ_com| ≤ 1 m/s throughout [T − 1 s, T]",
+}
 
 
 def revolution_counts(revolutions: np.ndarray) -> dict[str, Any]:
@@ -191,6 +198,39 @@ class Evaluation:
             "rmst": float(np.mean(t)),
         }
 
+    def failure_causes(self, horizon: float | None = None) -> dict[str, int]:
+        """Failures under the evaluation's criterion at ``horizon``, by what failed first.
+
+        ``com_below_ground`` and ``nonfinite`` are the simulator's causes of a fall; under
+        ``clear`` and ``upright`` a failure whose hip or body reached the ground before the COM
+        counts as ``body_below_ground``, and under ``upright`` one that stayed clear but was
+        not upright and still through the last second as ``not_upright``.
+        """
+        i = self.index(horizon)
+        T = self.horizons[i]
+        failed = ~self.success[i]
+        names = [c for c in CAUSE_NAMES if c not in ("none", "body_below_ground")]
+        if self.criterion == "com":
+            return {
+                name: int(np.count_nonzero(failed & (self.cause == CAUSE_NAMES.index(name))))
+                for name in names
+            }
+        com = self.failure_time("com")
+        clear = self.failure_time("clear")
+        body = failed & (clear <= T) & (clear < com)
+        out = {
+            name: int(
+                np.count_nonzero(
+                    failed & ~body & (com <= T) & (self.cause == CAUSE_NAMES.index(name))
+                )
+            )
+            for name in names
+        }
+        out["body_below_ground"] = int(np.count_nonzero(body))
+        if self.criterion == "upright":
+            out["not_upright"] = int(np.count_nonzero(failed & ~(clear <= T)))
+        return out
+
     @property
     def n(self) -> int:
         return int(self.t_fall.shape[0])
@@ -249,11 +289,6 @@ class Evaluation:
         k_clear = int(np.count_nonzero(self.body_clear[i]))
         c_lo, c_hi = wilson_interval(k_clear, n, confidence=self.confidence)
         failed = ~self.success[i]
-        causes = {
-            name: int(np.count_nonzero(failed & (self.cause == code)))
-            for code, name in enumerate(CAUSE_NAMES)
-            if code != CAUSE_NONE
-        }
         out: dict[str, Any] = {
             "horizon": T,
             "n": n,
@@ -272,7 +307,7 @@ class Evaluation:
             "body_clear_ci_low": c_lo,
             "body_clear_ci_high": c_hi,
             "failures": int(np.count_nonzero(failed)),
-            "failures_by_cause": causes,
+            "failures_by_cause": self.failure_causes(T),
         }
         if self.revolutions is not None:
             out["revolutions"] = revolution_counts(self.revolutions)

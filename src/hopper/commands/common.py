@@ -259,3 +259,17 @@ def resolve_controller(
     if weights is not None:
         warn(f"--weights is ignored for controller {name!r}")
     return make_controller(name)
+
+
+def add_success_option(p: argparse.ArgumentParser) -> None:
+    """``--success {com,clear,upright}``: the criterion the headline figures refer to."""
+    from hopper.integrate import CRITERIA
+
+    p.add_argument(
+        "--success",
+        choices=CRITERIA,
+        default="com",
+        help="success criterion of the headline figures (metric.md §2): com (the paper's: the "
+        "COM stays above the ground), clear (also hip and body), upright (clear, and upright "
+        "and nearly still through the last second); all three are reported (default: com)",
+    )

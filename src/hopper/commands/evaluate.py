@@ -31,12 +31,14 @@ from hopper.analysis.ros import (
     compare_evaluations,
     evaluate_controller,
     json_ready,
+    revolution_counts,
     states_sha256,
 )
 from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    add_success_option,
     check_count,
     check_horizon,
     check_output_dir,
@@ -301,11 +303,16 @@ def _pct(x: float) -> str:
 
 
 def format_evaluation(label: str, ev: Evaluation) -> list[str]:
-    """Human-readable table of an evaluation, one line per horizon."""
+    """Human-readable table of an evaluation, one line per horizon.
+
+    The headline columns are under the evaluation's criterion; the last columns give ROS under
+    each of the three criteria side by side (metric.md §2).
+    """
+    crits = ev.criteria
     lines = [
-        f"{label}:",
+        f"{label} (success: {ev.criterion}):",
         f"  {'T [s]':>6}  {'succ':>6}  {'ROS@T [95% Wilson]':<28}  {'area [rad²]':<21}  "
-        f"{'RMST [s]':>8}  {'body clear':>10}",
+        f"{'RMST [s]':>8}  " + "  ".join(f"{c:>8}" for c in crits),
     ]
     for T in ev.horizons:
         s = ev.summary(T)
@@ -313,11 +320,18 @@ def format_evaluation(label: str, ev: Evaluation) -> list[str]:
             f"  {T:>6g}  {s['successes']:>6d}  {_pct(s['ros']):>7} "
             f"[{_pct(s['ros_ci_low'])}, {_pct(s['ros_ci_high'])}]".ljust(47)
             + f"  {s['area']:.3f} [{s['area_ci_low']:.3f}, {s['area_ci_high']:.3f}]"
-            + f"  {s['rmst']:>8.4f}  {_pct(s['body_clear_ros']):>10}"
+            + f"  {s['rmst']:>8.4f}  "
+            + "  ".join(f"{_pct(s['criteria'][c]['ros']):>8}" for c in crits)
+        )
+    if ev.revolutions is not None:
+        rev = revolution_counts(ev.revolutions)
+        lines.append(
+            f"  body turns over the run: median |turns| {rev['median_abs']:.2f}, "
+            f"{_pct(rev['fraction_at_least_one_turn'])} of runs turn at least once"
         )
     head = ev.summary()
     causes = ", ".join(f"{k} {v}" for k, v in head["failures_by_cause"].items())
-    lines.append(f"  falls by T = {ev.horizon:g} s: {head['failures']} ({causes})")
+    lines.append(f"  failures by T = {ev.horizon:g} s: {head['failures']} ({causes})")
     if ev.success_half is not None:
         flips = ", ".join(
             f"T={T:g}s {ev.flips(T)} ({_pct((ev.flips(T) or 0) / ev.n)})" for T in ev.horizons
@@ -369,6 +383,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--dt-check", action="store_true", help="rerun at dt/2; report outcome flips")
     add_numerics_options(p)
     add_model_options(p)
+    add_success_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object, no progress bar")
     p.add_argument(
         "--out", default=None, metavar="DIR",
@@ -416,6 +431,7 @@ def write_evaluation(
         "integrator": "RK4, fixed step",
         "dt": first.dt,
         "horizons": list(first.horizons),
+        "success_criterion": first.criterion,
         "dt_check": first.success_half is not None,
         "threads": first.threads,
         "starts": starts.source,
@@ -454,7 +470,7 @@ def run(args: argparse.Namespace) -> int:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=args.dt_check,
-                simulator=simulator,
+                simulator=simulator, criterion=args.success,
             )  # fmt: skip
             evaluations.append((nc, ev))
 

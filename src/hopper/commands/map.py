@@ -19,6 +19,7 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    add_success_option,
     check_count,
     check_output_dir,
     model_from_args,
@@ -55,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--horizon", type=float, default=5.0, help="horizon T [s] (default: 5)")
     add_numerics_options(p)
     add_model_options(p)
+    add_success_option(p)
     p.add_argument(
         "--out", default=None, metavar="DIR", help="output directory (default: out/map_NAME)"
     )
@@ -87,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
             a.controller, grid=grid, model=model, dt=args.dt, horizon=horizon,
             compare=None if b is None else b.controller, threads=args.threads,
             progress=progress, labels=(a.label, None if b is None else b.label),
-            simulator=simulator,
+            simulator=simulator, criterion=args.success,
         )  # fmt: skip
     data.config["controller"] = {**data.config["controller"], **a.describe()}
     if b is not None:
@@ -102,7 +104,9 @@ def run(args: argparse.Namespace) -> int:
         "cells": grid[0] * grid[1],
         "horizon": horizon,
         "dt": args.dt,
+        "criterion": args.success,
         "fraction": data.fraction,
+        "fraction_by_criterion": data.config.get("fraction_by_criterion"),
         "area": data.fraction * START_AREA,
         "fraction_b": data.fraction_b,
         "area_b": None if data.fraction_b is None else data.fraction_b * START_AREA,
@@ -120,7 +124,11 @@ def run(args: argparse.Namespace) -> int:
         f"hopper map: {grid[0]}x{grid[1]} cells, T = {horizon:g} s, dt {args.dt:g} s, "
         f"preset {args.preset}"
     )
-    print(f"  {a.label}: {data.fraction:.2%} of cells ({summary['area']:.3f} rad²)")
+    by = ", ".join(f"{c} {v:.2%}" for c, v in (summary["fraction_by_criterion"] or {}).items())
+    print(
+        f"  {a.label}: {data.fraction:.2%} of cells under {args.success} "
+        f"({summary['area']:.3f} rad²; {by})"
+    )
     if b is not None and data.fraction_b is not None:
         print(f"  {b.label}: {data.fraction_b:.2%} of cells ({summary['area_b']:.3f} rad²)")
         t = summary["paired_cells"]

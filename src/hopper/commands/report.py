@@ -23,10 +23,17 @@ from typing import Any
 import numpy as np
 
 from hopper.analysis.maps import DEFAULT_GRID, MapData, compute_map, parse_grid
-from hopper.analysis.ros import Evaluation, evaluate_controller, json_ready
+from hopper.analysis.ros import (
+    CRITERION_TEXT,
+    Evaluation,
+    evaluate_controller,
+    json_ready,
+    revolution_counts,
+)
 from hopper.commands.common import (
     CLIError,
     add_model_options,
+    add_success_option,
     check_count,
     check_output_dir,
     model_from_args,
@@ -51,7 +58,7 @@ from hopper.integrate import simulate
 from hopper.io import atomic_path, provenance, write_json
 from hopper.params import ModelParams
 from hopper.viz.maps import save_figure, save_map_figures
-from hopper.viz.survival import plot_survival
+from hopper.viz.survival import plot_revolutions, plot_survival
 
 DEFAULT_HORIZONS = (5.0, 10.0, 20.0)
 
@@ -151,8 +158,8 @@ def metric_rows(
         "area [rad²]",
         f"RMST@{head:g}s [s]",
         *(f"ROS@{T:g}s [95% CI]" for T in extra),
-        f"body clear@{head:g}s",
-        "falls: COM / non-finite",
+        *(f"{c}@{head:g}s" for c in first.criteria if c != first.criterion),
+        "failures by cause",
         "dt/2 flips",
     )
     rows = []
@@ -167,9 +174,45 @@ def metric_rows(
                 f"{s['area']:.3f} [{s['area_ci_low']:.3f}, {s['area_ci_high']:.3f}]",
                 f"{s['rmst']:.3f}",
                 *(_ros_cell(ev.summary(T)) for T in extra),
-                _pct(s["body_clear_ros"]),
-                f"{causes.get('com_below_ground', 0)} / {causes.get('nonfinite', 0)}",
+                *(
+                    _pct(s["criteria"][c]["ros"])
+                    for c in ev.criteria
+                    if c != ev.criterion and c in s["criteria"]
+                ),
+                ", ".join(f"{k} {v}" for k, v in causes.items() if v) or "none",
                 "not checked" if flips is None else f"{flips} ({_pct(s['dt_flip_fraction'])})",
+            )
+        )
+    return header, rows
+
+
+def criteria_rows(
+    evaluations: Sequence[tuple[NamedController, Evaluation]],
+) -> tuple[tuple[str, ...], list[tuple[str, ...]]]:
+    """ROS under ``com``, ``clear`` and ``upright`` at every horizon side by side, and the
+    body's net turns over the run (metric.md §2): one row per controller."""
+    first = evaluations[0][1]
+    crits = first.criteria
+    header = (
+        "controller",
+        *(f"{c}@{T:g}s" for T in first.horizons for c in crits),
+        "median |body turns|",
+        "runs with ≥ 1 turn",
+    )
+    rows = []
+    for nc, ev in evaluations:
+        cells = [
+            _pct(ev.criterion_summary(c, T)["ros"]) if c in ev.criteria else "–"
+            for T in first.horizons
+            for c in crits
+        ]
+        rev = None if ev.revolutions is None else revolution_counts(ev.revolutions)
+        rows.append(
+            (
+                nc.label,
+                *cells,
+                "–" if rev is None else f"{rev['median_abs']:.2f}",
+                "–" if rev is None else _pct(rev["fraction_at_least_one_turn"]),
             )
         )
     return header, rows
@@ -243,6 +286,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--html", action="store_true", help="also write report.html")
     add_numerics_options(p)
     add_model_options(p)
+    add_success_option(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
 
@@ -304,7 +348,7 @@ def run(args: argparse.Namespace) -> int:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=dt_check,
-                simulator=simulator,
+                simulator=simulator, criterion=args.success,
             )  # fmt: skip
             evaluations.append((nc, ev))
         if not args.no_map:
@@ -312,7 +356,7 @@ def run(args: argparse.Namespace) -> int:
                 m = compute_map(
                     nc.controller, grid=grid, model=model, dt=args.dt, horizon=horizons[0],
                     threads=args.threads, progress=progress, labels=(nc.label, None),
-                    simulator=simulator,
+                    simulator=simulator, criterion=args.success,
                 )  # fmt: skip
                 m.config["controller"] = {**m.config["controller"], **nc.describe()}
                 m.save(data_dir / f"map_{_slug(nc.label)}")
@@ -351,6 +395,9 @@ def run(args: argparse.Namespace) -> int:
     pictures["survival"] = save_figure(
         plot_survival(curves, horizons=horizons), out / "survival.png"
     )
+    turns = [(nc.label, ev.revolutions) for nc, ev in evaluations if ev.revolutions is not None]
+    if turns:
+        pictures["revolutions"] = save_figure(plot_revolutions(turns), out / "revolutions.png")
     strobes: list[tuple[NamedController, int, Path]] = []
     strobe_missing = False
     for nc, ev in evaluations:
@@ -421,8 +468,9 @@ def _page(
         Block(
             "para",
             f"Controllers {', '.join(nc.label for nc, _ in evaluations)} on {starts.title}. "
-            f"Success at T: the whole-robot COM stays above the ground and the state stays finite "
-            f"for all t in [0, T] (metric.md §2). RK4, dt = {first.dt:g} s, preset "
+            f"Success at T under `{first.criterion}` ({CRITERION_TEXT[first.criterion]}; "
+            "metric.md §2); the table below it gives all three criteria. "
+            f"RK4, dt = {first.dt:g} s, preset "
             f"{args.preset}; intervals are 95% Wilson score intervals; area = ROS × "
             f"{START_AREA:.2f} rad² (the φ × (φ − θ) rectangle).",
         ),
@@ -430,6 +478,18 @@ def _page(
     ]
     header, rows = metric_rows(evaluations)
     b.append(Block("table", header=header, rows=tuple(rows)))
+    header, rows = criteria_rows(evaluations)
+    b.append(Block("heading", "Success criteria and body turns"))
+    b.append(Block("table", header=header, rows=tuple(rows)))
+    if "revolutions" in pictures:
+        b.append(
+            Block(
+                "image",
+                "Net turns of the body over each run (a body spinning around the hip shows "
+                "up as many whole turns)",
+                src=rel(pictures["revolutions"]),
+            )
+        )
     if any(nc.controller.name in ("network", "mlp") for nc, _ in evaluations):
         b.append(
             Block(
@@ -474,6 +534,14 @@ def _page(
         )
         b.append(Block("image", f"Region of stability at T = {head:g} s", src=rel(pictures["map"])))
         b.append(Block("image", "Time to fall t_f over the grid", src=rel(pictures["tf_map"])))
+        if "criteria_map" in pictures:
+            b.append(
+                Block(
+                    "image",
+                    "The first controller's region under com, clear and upright",
+                    src=rel(pictures["criteria_map"]),
+                )
+            )
     if strobes:
         b.append(Block("heading", "A hard recovery (Figure 2)"))
         for nc, i, path in strobes:

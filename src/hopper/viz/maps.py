@@ -37,6 +37,7 @@ TF_CMAP = "viridis"
 
 MAP_PNG = "map.png"
 TF_PNG = "map_tf.png"
+CRITERIA_PNG = "map_criteria.png"
 
 
 def _new_figure(width: float, height: float) -> Figure:
@@ -182,12 +183,44 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = 150) ->
     return target
 
 
+def plot_criteria_maps(data: MapData) -> Figure:
+    """A's region of stability under ``com``, ``clear`` and ``upright`` side by side (§2)."""
+    if not data.criteria_success:
+        raise ValueError("this map holds no success arrays per criterion")
+    names = list(data.criteria_success)
+    fig = _new_figure(5.2 * len(names), 3.4)
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
+    colour = COLOR_B if _is_raibert(data.config.get("controller")) else COLOR_A
+    for ax, name in zip(axes, names, strict=True):
+        ok = data.criteria_success[name]
+        ax.imshow(
+            ok.T.astype(np.int8),
+            origin="lower",
+            extent=_extent(),
+            cmap=ListedColormap([COLOR_NEITHER, colour]),
+            vmin=-0.5,
+            vmax=1.5,
+            interpolation="nearest",
+        )
+        _style_axes(ax)
+        ax.set_title(f"{name}: {np.mean(ok):.1%} of cells", fontsize="medium")
+    fig.suptitle(
+        f"{data.label('a')}: region of stability at T = {data.horizon:g} s by success criterion",
+        fontsize="medium",
+    )
+    return fig
+
+
 def save_map_figures(
     data: MapData, directory: str | os.PathLike[str], *, dpi: int = 150
 ) -> dict[str, Path]:
-    """Write ``map.png`` (Figure 3) and ``map_tf.png`` (t_f heat map) under ``directory``."""
+    """Write ``map.png`` (Figure 3), ``map_tf.png`` (t_f heat map) and, when the map holds
+    them, ``map_criteria.png`` (the three criteria side by side) under ``directory``."""
     d = Path(directory)
-    return {
+    out = {
         "map": save_figure(plot_map(data), d / MAP_PNG, dpi=dpi),
         "tf_map": save_figure(plot_tf_map(data), d / TF_PNG, dpi=dpi),
     }
+    if data.criteria_success:
+        out["criteria_map"] = save_figure(plot_criteria_maps(data), d / CRITERIA_PNG, dpi=dpi)
+    return out

@@ -61,3 +61,34 @@ def plot_survival(
     if title:
         ax.set_title(title, fontsize="medium")
     return fig
+
+
+def plot_revolutions(
+    runs: Sequence[tuple[str, np.ndarray]], *, title: str | None = "Net body turns per run"
+) -> Figure:
+    """Histogram of the body's net turns ``(phi_end - phi_0) / 2 pi`` for each ``(label, (n,))``.
+
+    One panel per controller, bins one turn wide centred on whole turns: a controller that
+    balances upright sits in the bin at 0; one that spins its body around the hip spreads over
+    many whole turns (the paper's §6 "spinning the body ... around the hip").
+    """
+    if not runs:
+        raise ValueError("runs is empty; give at least one (label, turns) pair")
+    fig = Figure(figsize=(3.6 * len(runs), 3.0), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(runs), squeeze=False, sharey=True)[0]
+    values = [np.asarray(v, dtype=np.float64) for _, v in runs]
+    finite = np.concatenate([v[np.isfinite(v)] for v in values]) if values else np.zeros(0)
+    reach = int(np.ceil(np.max(np.abs(finite)))) if finite.size else 1
+    reach = max(1, min(reach, 50))
+    edges = np.arange(-reach - 0.5, reach + 0.51, 1.0)
+    for ax, (label, _), v in zip(axes, runs, values, strict=True):
+        v = np.clip(v[np.isfinite(v)], -reach, reach)
+        ax.hist(v, bins=edges, weights=np.full(v.size, 1.0 / max(v.size, 1)), color="0.45")
+        ax.set_title(label, fontsize="medium")
+        ax.set_xlabel("net body turns over the run")
+        ax.grid(True, axis="y", color="0.9", linewidth=0.6)
+    axes[0].set_ylabel("fraction of runs")
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    return fig
