@@ -283,17 +283,26 @@ def test_strobe_command_after_a_fall(capsys: pytest.CaptureFixture[str], tmp_pat
     ],
 )
 def test_bad_options_exit_2_naming_the_option(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, extra: list[str], option: str
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    extra: list[str],
+    option: str,
 ) -> None:
-    # Later options override the defaults given first.
-    argv = ["simulate", "--controller", "raibert", *START, *SHORT, *extra]
+    # Every output is asked for, relative to tmp_path, so that anything written lands there;
+    # later options override the defaults given first.
+    monkeypatch.chdir(tmp_path)
+    argv = [
+        "simulate", "--controller", "raibert", *START, *SHORT,
+        "--out", "out", "--strobe", "s.png", "--animate", "a.gif", *extra,
+    ]  # fmt: skip
     assert main(argv) == 2
     err = capsys.readouterr().err
     line = err.strip().splitlines()[-1]
     assert line.startswith("hopper simulate: error: ")
     assert option in line
-    # Nothing was written.
-    assert list(tmp_path.iterdir()) == []
+    # Nothing was written where the outputs would have gone.
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_strobe_bad_picture_names_out(capsys: pytest.CaptureFixture[str]) -> None:

@@ -62,6 +62,8 @@ class Starts:
 
 def _read_npz(p: Path) -> dict[str, np.ndarray]:
     try:
+        if p.is_file() and not zipfile.is_zipfile(p):
+            raise ValueError("not an .npz archive (a zip file of .npy arrays)")
         with np.load(p, allow_pickle=False) as z:
             if not hasattr(z, "files"):
                 raise ValueError("not an .npz archive")

@@ -719,6 +719,10 @@ class Trainer:
             if old.name != d.name and old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)
 
+    def verify_checkpoint(self) -> None:
+        """Raise :class:`CheckpointError` unless the checkpoint a resume needs is complete."""
+        self._load_checkpoint()
+
     def _load_checkpoint(self) -> None:
         try:
             self._read_checkpoint()

@@ -70,12 +70,12 @@ def run_map(args: argparse.Namespace) -> int:
     from hopper.viz.maps import save_map_figures
 
     src = Path(args.dir)
+    if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
+        raise CLIError("--dpi", args.dpi, f"must lie in [{DPI_RANGE[0]}, {DPI_RANGE[1]}]")
     try:
         data = load_map(src)
     except ValueError as exc:
         raise CLIError("DIR", args.dir, str(exc)) from None
-    if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:
-        raise CLIError("--dpi", args.dpi, f"must lie in [{DPI_RANGE[0]}, {DPI_RANGE[1]}]")
     out = Path(args.out) if args.out else (src if src.is_dir() else src.parent)
     check_output_dir("--out" if args.out else "DIR", out)
     pictures = save_map_figures(data, out, dpi=args.dpi)

@@ -125,9 +125,9 @@ def _record_resume(out: Path, old: Any, new: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.resume and not (Path(args.out) / "checkpoint" / "latest.json").exists():
+        raise CLIError("--resume", str(args.out), "no checkpoint in this run directory")
     out = check_output_dir("--out", args.out, command="train")
-    if args.resume and not (out / "checkpoint" / "latest.json").exists():
-        raise CLIError("--resume", str(out), "no checkpoint in this run directory")
     if not args.resume:
         _cli_config(args, None)  # the whole configuration, before the directory is made
     # One run at a time in a run directory: a second gets an error, not mixed files.
@@ -167,6 +167,11 @@ def _run(args: argparse.Namespace, out: Path) -> int:
             )
     progress = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
     trainer = Trainer(cfg, out, progress=progress)
+    if args.resume:
+        try:
+            trainer.verify_checkpoint()
+        except CheckpointError as exc:
+            raise CLIError("--resume", str(out), str(exc)) from None
     print(
         f"hopper train: {len(trainer.stages)} stages, {cfg.objective.n_starts} starts, "
         f"backend {cfg.run.backend} ({cfg.run.workers or 'all'} workers) -> {out}",
