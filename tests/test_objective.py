@@ -68,6 +68,97 @@ def test_outputs_stay_in_range_for_extreme_inputs() -> None:
         assert np.all((u[:, 1] >= -0.5) & (u[:, 1] <= 0.5))
 
 
+def _network_by_hand(x: np.ndarray, w: np.ndarray, spec: NetworkSpec) -> tuple[float, float]:
+    """The network of the module docstring written out with scalars (a third implementation)."""
+    H = spec.n_hidden
+    raw = [x[i] for i in (1, 2, 3, 4, 5, 6, 7, 8, 9)]
+    for k in (1, 2):  # theta and phi, wrapped to [-pi, pi)
+        raw[k] = (raw[k] + math.pi) % (2 * math.pi) - math.pi
+    s = [(raw[i] - spec.input_shift[i]) / spec.input_scale[i] for i in range(9)]
+    z = [w[12 * H], w[12 * H + 1]]
+    for j in range(H):
+        a = w[9 * H + j] + sum(w[9 * j + i] * s[i] for i in range(9))
+        h = 1.0 / (1.0 + math.exp(-a))
+        z[0] += w[10 * H + j] * h
+        z[1] += w[11 * H + j] * h
+    (lo0, hi0), (lo1, hi1) = spec.u0_range, spec.u1_range
+    return (
+        lo0 + (hi0 - lo0) / (1.0 + math.exp(-z[0])),
+        lo1 + (hi1 - lo1) / (1.0 + math.exp(-z[1])),
+    )
+
+
+def _random_states(rng: np.random.Generator, n: int) -> np.ndarray:
+    X = rng.normal(0.0, 1.0, size=(n, 12)) * np.array(
+        [1.0, 1.0, 1.0, 1.0, 0.2, 3.0, 5.0, 10.0, 10.0, 5.0, 1.0, 1.0]
+    )
+    X[:, 1] += 1.0
+    X[:, 4] += 0.8
+    # theta and phi far outside [-pi, pi): the kernel and the NumPy pass must wrap them alike.
+    X[:, 2] = rng.uniform(-5 * math.pi, 5 * math.pi, n)
+    X[:, 3] = rng.uniform(-5 * math.pi, 5 * math.pi, n)
+    return X
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        SPEC,
+        NetworkSpec(
+            n_hidden=7,
+            input_shift=(0.5, 0.1, -0.2, 0.7, 0.3, -0.1, 0.0, 0.4, -0.5),
+            input_scale=(2.0, 1.0, 2.0, 0.5, 1.0, 3.0, 9.0, 4.0, 2.5),
+            u0_range=(-120.0, 40.0),
+            u1_range=(-0.1, 0.3),
+        ),
+    ],
+    ids=["9-25-2", "9-7-2-shifted"],
+)
+def test_compiled_network_matches_its_numpy_forward_pass(spec: NetworkSpec) -> None:
+    rng = np.random.default_rng(20021005)
+    p = ModelParams().to_array()
+    X = _random_states(rng, 300)
+    W = rng.normal(0.0, 1.0, size=(4, spec.n_params)) * np.array([[0.1], [0.5], [1.0], [3.0]])
+    for w in W:
+        u_kernel = controls(NetworkController(w, spec=spec), X, p)
+        u_numpy = forward_numpy(X, w, spec)
+        np.testing.assert_allclose(u_kernel, u_numpy, rtol=1e-12, atol=1e-12)
+        for x, u in zip(X[:20], u_kernel[:20], strict=True):
+            np.testing.assert_allclose(u, _network_by_hand(x, w, spec), rtol=1e-12, atol=1e-12)
+    # A population: each state reads its own row of weights.
+    rows = rng.integers(0, W.shape[0], size=X.shape[0])
+    u_pop = controls(NetworkController(W, spec=spec), X, p, weight_index=rows)
+    u_ref = np.array([forward_numpy(x, W[r], spec) for x, r in zip(X, rows, strict=True)])
+    np.testing.assert_allclose(u_pop, u_ref, rtol=1e-12, atol=1e-12)
+
+
+def test_network_wraps_angles_and_maps_outputs_to_the_actuator_ranges() -> None:
+    spec = NetworkSpec(u0_range=(-120.0, 40.0), u1_range=(-0.1, 0.3))
+    p = ModelParams().to_array()
+    rng = np.random.default_rng(7)
+    w = rng.normal(0.0, 1.0, size=spec.n_params)
+    X = _random_states(rng, 50)
+    shifted = X.copy()
+    shifted[:, 2] += 2 * math.pi * rng.integers(-3, 4, size=50)
+    shifted[:, 3] += 2 * math.pi * rng.integers(-3, 4, size=50)
+    for f in (
+        lambda S: controls(NetworkController(w, spec=spec), S, p),
+        lambda S: forward_numpy(S, w, spec),
+    ):
+        np.testing.assert_allclose(f(shifted), f(X), rtol=1e-9, atol=1e-9)
+    # Output mapping: a zero output pre-activation is the middle of each range, a saturated one
+    # its end.
+    H = spec.n_hidden
+    w0 = np.zeros(spec.n_params)
+    for bias, expected in ((0.0, (-40.0, 0.1)), (60.0, (40.0, 0.3)), (-60.0, (-120.0, -0.1))):
+        w0[12 * H :] = bias
+        for u in (
+            controls(NetworkController(w0, spec=spec), X[:3], p),
+            forward_numpy(X[:3], w0, spec),
+        ):
+            np.testing.assert_allclose(u, np.tile(expected, (3, 1)), rtol=0, atol=1e-12)
+
+
 # --- the objective --------------------------------------------------------------------------
 
 
