@@ -8,7 +8,6 @@ fall (model.md §10) and the definition of a fall at t = 0 (model.md §8).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -311,5 +310,19 @@ def test_cli_evaluation_must_match_the_controller(
     assert main(["evaluate", "--controller", "none", "--n", "4", "--out", str(ev), "--json"]) == 0
     capsys.readouterr()
     assert main(["ceiling", "--controller", "raibert", "--evaluation", str(ev)]) == 2
-    assert "--evaluation" in capsys.readouterr().err
-    assert math.isfinite(read_npz(ev / "results.npz")["t_fall"][0])
+    err = capsys.readouterr().err
+    assert err.startswith(f"hopper ceiling: error: --evaluation {ev}: ")
+    assert "evaluates controller 'none', not --controller 'raibert'" in err
+    # The controller it does evaluate is accepted, and its failures are the ones studied.
+    out = tmp_path / "c"
+    argv = ["ceiling", "--controller", "none", "--evaluation", str(ev), "--n", "2"]
+    argv += ["--evals-per-start", "8", "--popsize", "4", "--out", str(out), "--json"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    doc = read_json(out / "ceiling.json")
+    assert doc["config"]["pool"]["evaluation"] == str(ev)
+    evaluated = read_npz(ev / "results.npz")
+    studied = [s["index"] for s in doc["starts"]]
+    assert all(not evaluated["success"][0][i] for i in studied)
+    for s in doc["starts"]:
+        assert s["controller_t_fall"] == evaluated["t_fall"][s["index"]]

@@ -228,12 +228,19 @@ def test_stop_is_a_dict_and_ends_the_run(name):
     assert opt.stop() == {}
     x, loss = run(opt, bumpy, max_evaluations=3000)
     reasons = opt.stop()
-    assert isinstance(reasons, dict)
     assert (x, loss)[1] == opt.best[1]
+    # Each reason names a criterion and its value.
+    assert all(
+        isinstance(k, str) and k and isinstance(v, str | int | float | bool)
+        for k, v in reasons.items()
+    ), reasons
     if name in SMALL:  # small settings: the optimiser's own criteria end the run
         assert reasons
+    if reasons:  # a criterion ended the run before the budget, and no more can be asked
         with pytest.raises(RuntimeError, match="stopped"):
             opt.ask()
+    else:  # only the budget ended it
+        assert opt.n_evaluations >= 3000
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -106,9 +106,26 @@ def test_smoke_configuration_trains_end_to_end(
     assert cfg == load_config(SMOKE)
     report = json.loads((out / "report.json").read_text())
     assert set(report["results"]) == {"raibert", "pretrained", "learned"}
+    # The reported ROS is what the controllers do on the first n frozen starts, re-simulated
+    # here independently of the run.
+    from hopper.controllers import make_controller
+    from hopper.evalset import load_eval_set
+    from hopper.integrate import simulate
+    from hopper.weights import load_controller
+
     n_eval = cfg.eval.n
-    for r in report["results"].values():
-        assert r["n"] == n_eval and 0 <= r["successes"] <= n_eval
+    states = load_eval_set().states[:n_eval]
+    controllers = {
+        "raibert": make_controller("raibert"),
+        "pretrained": load_controller(out / "pretrained.npz"),
+        "learned": load_controller(out / "learned.npz"),
+    }
+    for label, controller in controllers.items():
+        sim = simulate(states, controller, dt=cfg.eval.dt, horizon=cfg.eval.horizon)
+        r = report["results"][label]
+        assert r["n"] == n_eval
+        assert r["successes"] == int(np.count_nonzero(~sim.fell)), label
+        assert r["ros"] == pytest.approx(r["successes"] / n_eval)
     # The log: every batch line carries the required fields; counters only grow; the reward is
     # within its bounds 0 <= R <= |X0| T; simulations = candidates x starts.
     batches = [r for r in _records(out / "log.jsonl") if r["event"] == "batch"]
