@@ -88,6 +88,9 @@ class RaibertController(Controller):
 
     gains: RaibertGains = field(default_factory=RaibertGains)
     state_machine: bool = False
+    #: Sample-and-hold period [s] (0: evaluated at every integrator stage, the paper's form;
+    #: > 0: held like a digital controller, e.g. to demonstrate to a policy held as long).
+    control_period: float = field(default=0.0, metadata={"unit": "s"})
 
     @property
     def name(self) -> str:  # type: ignore[override]
@@ -101,7 +104,10 @@ class RaibertController(Controller):
         return self.gains.to_array()
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "gains": self.gains.to_dict()}
+        d: dict[str, Any] = {"name": self.name, "gains": self.gains.to_dict()}
+        if self.control_period:
+            d["control_period"] = self.control_period
+        return d
 
 
 def _population(weights: np.ndarray, n_params: int, architecture: str) -> np.ndarray:

@@ -119,12 +119,23 @@ class PPOSettings:
     upright_bonus: float = field(
         default=0.0, metadata={"doc": "extra reward per second inside the upright bounds"}
     )
+    warm_start: str = field(
+        default="",
+        metadata={
+            "doc": "start of the actor: '' (random), 'raibert' (behaviour cloning of the held "
+            "Raibert controller, paper §5.1), or an MLP weight file / shipped name"
+        },
+    )
+    bc_starts: int = field(default=2000, metadata={"doc": "drops demonstrated for 'raibert'"})
+    bc_epochs: int = field(default=30, metadata={"doc": "epochs of behaviour cloning"})
 
     def __post_init__(self) -> None:
         _finite("sim_seconds", self.sim_seconds, low=0.0, strict=True)
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise ValueError(f"seed={self.seed!r} must be a non-negative integer")
-        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "torch_threads"):
+        for name in (
+            "n_envs", "n_steps", "batch_size", "n_epochs", "torch_threads", "bc_starts", "bc_epochs"
+        ):  # fmt: skip
             _positive_int(name, getattr(self, name))
         if not (isinstance(self.threads, int) and self.threads >= 0):
             raise ValueError(f"threads={self.threads!r} must be 0 (all cores) or a positive count")
@@ -317,6 +328,7 @@ def train_ppo(
         device="cpu",
         verbose=0,
     )
+    warm = _warm_start(model, settings, cfg, spec)
     model.learn(total_timesteps=env_steps, callback=Curve())
     wall = time.perf_counter() - t_start
     record: dict[str, Any] = {
@@ -349,11 +361,56 @@ def train_ppo(
             "net_arch": list(settings.net_arch),
             "torch_threads": settings.torch_threads,
         },
+        "warm_start": warm,
         "curve": curve,
         "versions": _versions(),
         "provenance": provenance(),
     }
     return model, record
+
+
+def _warm_start(model: Any, settings: PPOSettings, cfg: Any, spec: Any) -> dict[str, Any]:
+    """Set the actor before PPO runs (``settings.warm_start``); returns what was done."""
+    import numpy as np
+
+    from hopper.gym.env import observe
+    from hopper.gym.vector import scale_observations
+    from hopper.rl.warm_start import copy_actor, fit_actor, raibert_demonstrations
+
+    if not settings.warm_start:
+        return {"kind": "none"}
+    if settings.warm_start == "raibert":
+        # Its own stream, derived from the training seed: demonstrations never come from the
+        # evaluation set and do not shift PPO's own random numbers.
+        rng = np.random.default_rng([settings.seed, 515])
+        states, actions = raibert_demonstrations(
+            settings.bc_starts, rng, model=cfg.resolved_model, control_dt=cfg.control_dt,
+            sim_dt=cfg.sim_dt, horizon=cfg.horizon, u_ranges=(cfg.u0_range, cfg.u1_range),
+        )  # fmt: skip
+        obs = scale_observations(observe(states), spec)
+        rmse = fit_actor(
+            model.policy, obs, actions, epochs=settings.bc_epochs, batch_size=1024,
+            learning_rate=1e-3, rng=rng,
+        )  # fmt: skip
+        return {
+            "kind": "behaviour cloning of the held Raibert controller (paper §5.1)",
+            "starts": settings.bc_starts,
+            "samples": int(states.shape[0]),
+            "epochs": settings.bc_epochs,
+            "action_rmse": rmse,
+        }
+    from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
+
+    path = (
+        shipped_weights_path(settings.warm_start)
+        if settings.warm_start in SHIPPED_WEIGHTS
+        else Path(settings.warm_start)
+    )
+    controller = load_controller(path)
+    if getattr(controller, "name", "") != "mlp":
+        raise ValueError(f"warm_start={settings.warm_start!r} is not an MLP weight file")
+    copy_actor(model.policy, controller)
+    return {"kind": "actor copied from a weight file", "file": str(path)}
 
 
 def save_run(out: str | os.PathLike[str], model: Any, record: dict[str, Any]) -> dict[str, Path]:
