@@ -72,6 +72,12 @@ def test_smoke_writes_every_piece(smoke_run: Path) -> None:
     for label in ("trained", "raibert", "learned"):
         assert f"| {label} |" in md
     assert "hopper reproduce --out" in md and "hopper map" in md  # the commands
+    # Paths relative to the output directory: the report reads the same on every machine.
+    commands = read_json(d / "report.json")["commands"]
+    assert commands["everything"].startswith("hopper reproduce --out . ")
+    assert "--weights trained.npz" in commands["map"]
+    for text in (md, *commands.values()):
+        assert str(d) not in text and str(d.resolve()) not in text
 
 
 def test_smoke_figures_match_direct_simulation(smoke_run: Path) -> None:
@@ -287,7 +293,7 @@ def test_default_budget_fits_whole_steps() -> None:
         assert b.dt_check_n >= 1
 
 
-@pytest.mark.slow
+# In the default suite (about 25 s each): the network methods' whole pipeline, reduced.
 @pytest.mark.parametrize("method", ["paper", "cma-es"])
 def test_network_methods_smoke(
     method: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -989,9 +989,13 @@ def _training_of(nc: _Named, train_info: dict[str, Any]) -> dict[str, Any]:
 
 
 def _commands(ctx: _Context, start: dict[str, Any], subset: bool) -> dict[str, str]:
-    s, plan, d = ctx.settings, ctx.plan, ctx.out
+    """Commands that redo each step, run in the output directory (paths relative to it, so a
+    report reads the same on every machine); ``scripts/`` and ``configs/`` are the source tree's.
+    """
+    s, plan = ctx.settings, ctx.plan
+    d = "."
     hs = ",".join(f"{h:g}" for h in plan.horizons)
-    starts = f" --starts {d}/evaluation/starts.npz" if subset else ""
+    starts = " --starts evaluation/starts.npz" if subset else ""
     cmds = {
         "everything": f"hopper reproduce --out {d} --method {s.method} --budget {s.budget} "
         f"--seed {s.seed}" + (f" --n-eval {s.n_eval}" if s.n_eval is not None else ""),
@@ -1000,15 +1004,15 @@ def _commands(ctx: _Context, start: dict[str, Any], subset: bool) -> dict[str, s
         p = ppo_settings(s)
         cmds["train"] = (
             f"python scripts/train_ppo.py --sim-seconds {p.sim_seconds:g} --seed {p.seed} "
-            f"--out {d}/train"
+            "--out train"
             + (" --smoke" if plan.ppo_tiny else "")
             + "   (then hopper.rl.ppo.export_controller and hopper.weights.save_controller)"
         )
     else:
         file, overrides = plan.configs[s.method]
         sets = "".join(f" --set '{o}'" for o in overrides)
-        cmds["train"] = f"hopper train --config {file}{sets} --seed {s.seed} --out {d}/train"
-    net = f"--controller network --weights {d}/trained.npz"
+        cmds["train"] = f"hopper train --config {file}{sets} --seed {s.seed} --out train"
+    net = "--controller network --weights trained.npz"
     cmds["evaluate"] = (
         f"hopper evaluate {net} --compare raibert --horizons {hs} "
         f"--dt {plan.eval_dt:g}{starts} --json   (and --controller learned)"
@@ -1016,22 +1020,20 @@ def _commands(ctx: _Context, start: dict[str, Any], subset: bool) -> dict[str, s
     cmds["dt_check"] = (
         f"hopper evaluate {net} --horizon "
         f"{plan.horizons[0]:g} --dt {plan.eval_dt:g} --dt-check "
-        f"--starts {d}/evaluation/dt_check_starts.npz"
+        "--starts evaluation/dt_check_starts.npz"
     )
     g = f"{plan.map_grid[0]}x{plan.map_grid[1]}"
-    cmds["map"] = (
-        f"hopper map {net} --compare raibert --grid {g} --dt {plan.map_dt:g} --out {d}/maps"
-    )
+    cmds["map"] = f"hopper map {net} --compare raibert --grid {g} --dt {plan.map_dt:g} --out maps"
     a, b = start["body_angle"], start["hip_angle"]
     cmds["strobe"] = (
         f"hopper strobe {net} --body-angle {a!r} --hip-angle {b!r} "
         f"--horizon {plan.strobe_duration:g} --dt {plan.eval_dt:g} "
-        f"--interval {plan.strobe_interval:g} --out {d}/strobe_trained.png"
+        f"--interval {plan.strobe_interval:g} --out strobe_trained.png"
     )
     cmds["animation"] = (
         f"hopper strobe {net} --body-angle {a!r} --hip-angle {b!r} "
-        f"--horizon {plan.animation_duration:g} --dt {plan.eval_dt:g} --out /tmp/strobe.png "
-        f"--animate {d}/recovery.gif --fps {plan.animation_fps}"
+        f"--horizon {plan.animation_duration:g} --dt {plan.eval_dt:g} --out recovery.png "
+        f"--animate recovery.gif --fps {plan.animation_fps}"
     )
     return cmds
 
@@ -1253,7 +1255,8 @@ def _write_report(
     b.append(
         Block(
             "para",
-            "Each piece on its own (the numbers above were computed by the same library code):",
+            "Each piece on its own, run in this directory (the numbers above were computed by "
+            "the same library code; scripts/ and configs/ are in the source tree):",
         )
     )
     b.append(Block("code", "\n".join(f"# {k}\n{v}" for k, v in commands.items())))
