@@ -252,6 +252,11 @@ class EvalSection:
     n: int = _f(10000, doc="evaluation starts used (the first n of the frozen set)", min=1)
     horizon: float = _f(5.0, doc="ROS horizon T", unit="s", min_exclusive=0.0)
     dt: float = _f(1e-4, doc="RK4 step of the evaluation", unit="s", min_exclusive=0.0)
+    success: str = _f(
+        "com",
+        doc="success criterion of the report's headline (metric.md §2); all three are reported",
+        choices=("com", "clear", "upright"),
+    )
 
 
 _SIMPLEX_PRESETS = ("", "loose", "strict")

@@ -227,3 +227,35 @@ def load_eval_set(
         states_tedrake=stored,
         path=p,
     )
+
+
+#: Seed of the starts used in place of the frozen set when it cannot be loaded: a stream apart
+#: from every training stream and from the frozen set's own seed.
+FALLBACK_EVAL_SEED = 20020502
+
+
+def first_frozen_starts(
+    n: int, model: ModelParams | None = None
+) -> tuple[np.ndarray, dict[str, object]]:
+    """The first ``n`` starts of the frozen evaluation set, as ``(states (n, 12), source)``.
+
+    If the frozen set cannot be loaded, ``n`` starts drawn with :data:`FALLBACK_EVAL_SEED`
+    are used instead, and ``source`` says so (metric.md §1: nothing trains on either).
+    """
+    from hopper.initial_conditions import sample_starts
+
+    try:
+        es = load_eval_set(model)
+        if n > es.n:
+            raise ValueError(f"eval.n = {n}: the frozen set has only {es.n} starts")
+        return np.asarray(es.states[:n]), {**es.describe(), "used": n}
+    except (ImportError, ValueError) as exc:
+        rng = np.random.default_rng(FALLBACK_EVAL_SEED)
+        _, _, states = sample_starts(n, rng, model)
+        return states, {
+            "source": "fallback: random starts (the frozen evaluation set was not available)",
+            "reason": str(exc),
+            "seed": FALLBACK_EVAL_SEED,
+            "n": n,
+            "used": n,
+        }

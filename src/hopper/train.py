@@ -83,6 +83,7 @@ import numpy as np
 from hopper.config import METHOD_SECTIONS, TrainConfig
 from hopper.controllers import NetworkController, RaibertController
 from hopper.controllers.pretrain import PretrainSettings, initial_weights, pretrain
+from hopper.evalset import first_frozen_starts
 from hopper.evaluate.backends import Backend, make_backend
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import simulate
@@ -113,9 +114,6 @@ STAGE_KINDS = (
 _KEY_STARTS = 0
 _KEY_PRETRAIN = 1
 _KEY_STAGE = 2
-#: Seed of the fallback evaluation set, used only if the frozen set cannot be loaded; an empty
-#: spawn key keeps it apart from every training stream (which all have one).
-FALLBACK_EVAL_SEED = 20020502
 
 
 @dataclass(frozen=True)
@@ -798,28 +796,9 @@ class Trainer:
 def evaluation_starts(cfg: TrainConfig) -> tuple[np.ndarray, dict[str, Any]]:
     """The first ``eval.n`` starts of the frozen evaluation set (``spec/metric.md`` §1).
 
-    If the frozen set cannot be loaded, ``eval.n`` starts drawn with :data:`FALLBACK_EVAL_SEED`
-    (a stream apart from every training stream) are used instead, and the description says so.
+    See :func:`hopper.evalset.first_frozen_starts` (with its fallback when the set is missing).
     """
-    model = cfg.model_params()
-    n = cfg.eval.n
-    try:
-        from hopper.evalset import load_eval_set
-
-        es = load_eval_set(model)
-        if n > es.n:
-            raise ValueError(f"eval.n = {n}: the frozen set has only {es.n} starts")
-        return np.asarray(es.states[:n]), {**es.describe(), "used": n}
-    except (ImportError, ValueError) as exc:
-        rng = np.random.default_rng(FALLBACK_EVAL_SEED)
-        _, _, states = sample_starts(n, rng, model)
-        return states, {
-            "source": "fallback: random starts (the frozen evaluation set was not available)",
-            "reason": str(exc),
-            "seed": FALLBACK_EVAL_SEED,
-            "n": n,
-            "used": n,
-        }
+    return first_frozen_starts(cfg.eval.n, cfg.model_params())
 
 
 def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
@@ -846,6 +825,7 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
             dt=cfg.eval.dt,
             horizons=(cfg.eval.horizon,),
             threads=cfg.run.workers,
+            criterion=cfg.eval.success,
         )
         for name, ctrl in controllers
     }

@@ -74,6 +74,12 @@ def register(subparsers: Any) -> None:
         help="Dask scheduler for --backend dask (default: start a local cluster)",
     )
     p.add_argument(
+        "--success",
+        choices=("com", "clear", "upright"),
+        default=None,
+        help="criterion of the final report's headline (metric.md §2; --set eval.success=...)",
+    )
+    p.add_argument(
         "--progress",
         choices=("auto", "always", "never"),
         default="auto",
@@ -94,6 +100,8 @@ def _cli_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
         top["run.backend"] = args.backend
     if args.scheduler is not None:
         top["run.scheduler"] = args.scheduler
+    if args.success is not None:
+        top["eval.success"] = args.success
     try:
         if base is not None and args.config is None:
             from hopper.config import toml_value
@@ -124,7 +132,29 @@ def _record_resume(out: Path, old: Any, new: Any) -> None:
     write_json(out / "config.json", doc)
 
 
+def _is_ppo(args: argparse.Namespace) -> bool:
+    """Whether this run is PPO: the saved configuration's method, or the given one's."""
+    from hopper.config import ConfigError, apply_overrides, read_toml
+    from hopper.rl.run import is_ppo_config
+
+    if args.resume:
+        from hopper.io import read_json
+
+        try:
+            return is_ppo_config(read_json(Path(args.out) / "config.json")["config"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return False
+    try:
+        data = read_toml(args.config) if args.config is not None else {}
+        return is_ppo_config(apply_overrides(data, args.overrides))
+    except ConfigError as exc:
+        option = "--config" if exc.key == "--config" else f"config key {exc.key}"
+        raise CLIError(option, repr(exc.value), exc.allowed) from None
+
+
 def run(args: argparse.Namespace) -> int:
+    if _is_ppo(args):
+        return _run_ppo(args)
     if args.resume and not (Path(args.out) / "checkpoint" / "latest.json").exists():
         raise CLIError("--resume", str(args.out), "no checkpoint in this run directory")
     out = check_output_dir("--out", args.out, command="train")
@@ -201,3 +231,96 @@ def _run(args: argparse.Namespace, out: Path) -> int:
     )
     print(str(out / "report.md"))
     return 0
+
+
+def _ppo_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
+    from hopper.config import ConfigError, apply_overrides, read_toml, toml_value
+    from hopper.rl.run import ppo_config_from_dict
+
+    for option, value in (("--backend", args.backend), ("--scheduler", args.scheduler)):
+        if value is not None:
+            raise CLIError(option, value, "PPO steps its hoppers in this process (no backend)")
+    top: dict[str, Any] = {}
+    if args.seed is not None:
+        top["run.seed"] = args.seed
+    if args.workers is not None:
+        top["ppo.threads"] = args.workers
+    if args.success is not None:
+        top["eval.success"] = args.success
+    try:
+        data = base if base is not None else read_toml(args.config)
+        data = apply_overrides(data, [f"{k}={toml_value(v)}" for k, v in top.items()])
+        return ppo_config_from_dict(apply_overrides(data, args.overrides))
+    except ConfigError as exc:
+        option = "--config" if exc.key == "--config" else f"config key {exc.key}"
+        raise CLIError(option, repr(exc.value), exc.allowed) from None
+
+
+def _run_ppo(args: argparse.Namespace) -> int:
+    """``hopper train`` with ``schedule.method = "ppo"`` (:mod:`hopper.rl.run`)."""
+    from hopper.config import ConfigError
+    from hopper.io import read_json
+    from hopper.rl.ppo import require_rl
+    from hopper.rl.run import CHECKPOINT_DIR, PPORunConfig, ppo_config_from_dict, run_ppo
+
+    try:
+        require_rl()
+    except ImportError as exc:
+        raise CLIError("--config", str(args.config), str(exc)) from None
+    out = Path(args.out)
+    if args.resume:
+        if not (out / CHECKPOINT_DIR / "record.json").exists():
+            raise CLIError("--resume", str(out), "no checkpoint in this run directory")
+        saved = read_json(out / "config.json")["config"]
+        cfg = _ppo_config(args, saved if args.config is None else None)
+        try:
+            old = ppo_config_from_dict(saved)
+        except ConfigError as exc:
+            raise CLIError(
+                "--resume", str(out), f"unreadable saved configuration ({exc})"
+            ) from None
+        a, b = _flat(cfg.to_dict()), _flat(old.to_dict())
+        changed = [k for k in a if a[k] != b.get(k) and k not in PPORunConfig.RESUME_KEYS]
+        if changed:
+            raise CLIError(
+                "--resume",
+                str(out),
+                f"the configuration differs from the saved one in {', '.join(changed)}; only "
+                f"{', '.join(PPORunConfig.RESUME_KEYS)} may change",
+            )
+    else:
+        cfg = _ppo_config(args, None)
+        out = check_output_dir("--out", args.out, command="train")
+        if (out / CHECKPOINT_DIR / "record.json").exists():
+            raise CLIError(
+                "--out", str(out), "holds a run already; use --resume or another directory"
+            )
+
+    def log(msg: str) -> None:
+        print(f"hopper train: {msg}", file=sys.stderr, flush=True)
+
+    with output_lock("--out", out):
+        try:
+            report = run_ppo(cfg, out, resume=args.resume, log=log)
+        except KeyboardInterrupt:
+            log(f"interrupted; checkpoint in {out / CHECKPOINT_DIR}; continue with --resume")
+            return 130
+    res = report["results"]
+    T = cfg.eval.horizons[-1]
+    parts = []
+    for name, s in res.items():
+        by = next(b for b in s["by_horizon"] if b["horizon"] == T)
+        parts.append(
+            f"{name} " + ", ".join(f"{c} {by['criteria'][c]['ros']:.4f}" for c in by["criteria"])
+        )
+    log(
+        f"done: {report['training']['simulated_seconds']:.0f} simulated s in "
+        f"{report['training']['wall_s']:.0f} s; ROS@{T:g}s on {cfg.eval.n} frozen starts: "
+        + "; ".join(parts)
+    )
+    print(str(out / "report.md"))
+    return 0
+
+
+def _flat(d: dict[str, Any]) -> dict[str, Any]:
+    return {f"{sec}.{k}": v for sec, body in d.items() for k, v in body.items()}

@@ -164,6 +164,13 @@ class PPOSettings:
         _finite("ent_coef", self.ent_coef, low=0.0)
         _finite("clip_range", self.clip_range, low=0.0, strict=True)
         _finite("log_std_init", self.log_std_init)
+        from hopper.integrate import STOP_ON
+
+        if self.terminate_on not in STOP_ON:
+            raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
+        _finite("upright_bonus", self.upright_bonus, low=0.0)
+        if not isinstance(self.warm_start, str):
+            raise ValueError(f"warm_start={self.warm_start!r} must be '', 'raibert' or a file")
         arch = tuple(self.net_arch)
         if not arch or not all(isinstance(h, int) and h >= 1 for h in arch):
             raise ValueError(
@@ -242,7 +249,11 @@ def _versions() -> dict[str, str]:
 
 
 def train_ppo(
-    settings: PPOSettings, *, progress: ProgressCallback | None = None
+    settings: PPOSettings,
+    *,
+    progress: ProgressCallback | None = None,
+    on_rollout: Callable[[Any, dict[str, Any]], object] | None = None,
+    resume: dict[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Train PPO within ``settings.sim_seconds`` of simulated time.
 
@@ -252,6 +263,12 @@ def train_ppo(
     progress : called after every rollout with the learning-curve row: ``env_steps``,
         ``simulated_s`` [s], ``episodes``, ``mean_episode_s`` (mean length of the last 100
         episodes [s]), ``wall_s`` [s], ``total_env_steps`` (what the run will reach).
+    on_rollout : called after every rollout with the model and the record so far (the
+        learning curve, counters): where a caller writes checkpoints.
+    resume : continue a run from a checkpoint: ``{"model": path of the saved PPO model,
+        "record": the record at that point}``.  The policy, value function and optimiser state
+        continue; the environments restart from fresh drops, so a resumed run is not
+        bit-identical to an uninterrupted one.
 
     Returns
     -------
@@ -284,11 +301,17 @@ def train_ppo(
         reward_scale=1.0 / cfg.control_dt,
         threads=settings.threads,
     )
-    venv.seed(settings.seed)
+    before: dict[str, Any] = (resume or {}).get("record") or {}
+    # A resumed run draws its drops from another stream, derived from the steps done so far.
+    venv.seed(settings.seed + 1_000_003 * int(before.get("env_steps", 0)))
+    venv.batch.simulated_time = float(before.get("simulated_seconds", 0.0))
+    venv.episodes = int(before.get("episodes", 0))
     monitored = VecMonitor(venv)
     env_steps = settings.env_steps
-    curve: list[dict[str, float]] = []
-    t_start = time.perf_counter()
+    curve: list[dict[str, float]] = list(before.get("curve", []))
+    wall_before = float(before.get("wall_s", 0.0))
+    t_start = time.perf_counter() - wall_before
+    record: dict[str, Any] = {}
 
     class Curve(BaseCallback):  # type: ignore[misc]
         """Records the learning curve after every rollout."""
@@ -308,64 +331,77 @@ def train_ppo(
             curve.append(row)
             if progress is not None:
                 progress({**row, "total_env_steps": float(env_steps)})
+            if on_rollout is not None:
+                record.update(_record(self.model, row["wall_s"]))
+                on_rollout(self.model, record)
 
-    model = PPO(
-        "MlpPolicy",
-        monitored,
-        learning_rate=settings.learning_rate,
-        n_steps=settings.n_steps,
-        batch_size=settings.batch_size,
-        n_epochs=settings.n_epochs,
-        gamma=settings.gamma,
-        gae_lambda=settings.gae_lambda,
-        clip_range=settings.clip_range,
-        ent_coef=settings.ent_coef,
-        policy_kwargs={
-            "net_arch": {"pi": list(settings.net_arch), "vf": list(settings.net_arch)},
-            "log_std_init": settings.log_std_init,
-        },
-        seed=settings.seed,
-        device="cpu",
-        verbose=0,
-    )
-    warm = _warm_start(model, settings, cfg, spec)
-    model.learn(total_timesteps=env_steps, callback=Curve())
-    wall = time.perf_counter() - t_start
-    record: dict[str, Any] = {
-        "algorithm": "PPO (stable-baselines3)",
-        "settings": settings.to_dict(),
-        "budget_sim_seconds": settings.sim_seconds,
-        "simulated_seconds": float(venv.simulated_time),
-        "env_steps": int(model.num_timesteps),
-        "episodes": int(venv.episodes),
-        "wall_s": wall,
-        "seed": settings.seed,
-        "n_envs": settings.n_envs,
-        "env": cfg.to_dict(),
-        "observation_scaling": {
-            "input_shift": list(spec.input_shift),
-            "input_scale": list(spec.input_scale),
-            "source": "model.md §6",
-        },
-        "reward_scale": 1.0 / cfg.control_dt,
-        "ppo": {
-            "gamma": settings.gamma,
-            "gae_lambda": settings.gae_lambda,
-            "n_steps": settings.n_steps,
-            "batch_size": settings.batch_size,
-            "n_epochs": settings.n_epochs,
-            "learning_rate": settings.learning_rate,
-            "ent_coef": settings.ent_coef,
-            "clip_range": settings.clip_range,
-            "log_std_init": settings.log_std_init,
-            "net_arch": list(settings.net_arch),
-            "torch_threads": settings.torch_threads,
-        },
-        "warm_start": warm,
-        "curve": curve,
-        "versions": _versions(),
-        "provenance": provenance(),
-    }
+    if resume is not None:
+        model = PPO.load(resume["model"], env=monitored, device="cpu")
+        warm = before.get("warm_start", {"kind": "none"})
+    else:
+        model = PPO(
+            "MlpPolicy",
+            monitored,
+            learning_rate=settings.learning_rate,
+            n_steps=settings.n_steps,
+            batch_size=settings.batch_size,
+            n_epochs=settings.n_epochs,
+            gamma=settings.gamma,
+            gae_lambda=settings.gae_lambda,
+            clip_range=settings.clip_range,
+            ent_coef=settings.ent_coef,
+            policy_kwargs={
+                "net_arch": {"pi": list(settings.net_arch), "vf": list(settings.net_arch)},
+                "log_std_init": settings.log_std_init,
+            },
+            seed=settings.seed,
+            device="cpu",
+            verbose=0,
+        )
+        warm = _warm_start(model, settings, cfg, spec)
+
+    def _record(model: Any, wall: float) -> dict[str, Any]:
+        return {
+            "algorithm": "PPO (stable-baselines3)",
+            "settings": settings.to_dict(),
+            "budget_sim_seconds": settings.sim_seconds,
+            "simulated_seconds": float(venv.simulated_time),
+            "env_steps": int(model.num_timesteps),
+            "episodes": int(venv.episodes),
+            "wall_s": wall,
+            "seed": settings.seed,
+            "n_envs": settings.n_envs,
+            "env": cfg.to_dict(),
+            "observation_scaling": {
+                "input_shift": list(spec.input_shift),
+                "input_scale": list(spec.input_scale),
+                "source": "model.md §6",
+            },
+            "reward_scale": 1.0 / cfg.control_dt,
+            "ppo": {
+                "gamma": settings.gamma,
+                "gae_lambda": settings.gae_lambda,
+                "n_steps": settings.n_steps,
+                "batch_size": settings.batch_size,
+                "n_epochs": settings.n_epochs,
+                "learning_rate": settings.learning_rate,
+                "ent_coef": settings.ent_coef,
+                "clip_range": settings.clip_range,
+                "log_std_init": settings.log_std_init,
+                "net_arch": list(settings.net_arch),
+                "torch_threads": settings.torch_threads,
+            },
+            "warm_start": warm,
+            "resumed": resume is not None or bool(before.get("resumed")),
+            "curve": curve,
+            "versions": _versions(),
+            "provenance": provenance(),
+        }
+
+    remaining = max(0, env_steps - int(model.num_timesteps))
+    if remaining:
+        model.learn(total_timesteps=remaining, callback=Curve(), reset_num_timesteps=resume is None)
+    record = _record(model, time.perf_counter() - t_start)
     return model, record
 
 

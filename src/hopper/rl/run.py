@@ -1,0 +1,335 @@
+"""PPO as a ``hopper train`` method: a TOML configuration and a resumable run directory.
+
+``hopper train --config configs/ppo.toml --out DIR`` runs :func:`hopper.rl.ppo.train_ppo` with
+the run-directory conventions of the paper's recipe and the population methods:
+
+* ``config.json``: the resolved configuration, the seed, the versions;
+* ``log.jsonl``: one line per PPO rollout (the learning-curve row: environment steps,
+  simulated seconds, episodes, mean episode length, wall time);
+* ``checkpoint/``: the PPO model (policy, value function, optimiser state) and the record so
+  far, written atomically every ``run.checkpoint_seconds`` and on Ctrl-C; ``--resume``
+  continues from it (the environments restart from fresh drops: the resumed run is not
+  bit-identical to an uninterrupted one, while an uninterrupted run is bit-reproducible for a
+  seed with the same code and thread settings);
+* ``best.npz``: the final deterministic policy exported into the kernel
+  (:class:`hopper.controllers.MlpController`), with ``policy.zip`` and ``training.json``;
+* ``learning_curve.png``, ``report.json`` and ``report.md``: ROS under ``com``, ``clear`` and
+  ``upright`` of the policy and of Raibert's controller on the first ``eval.n`` frozen starts.
+
+The TOML sections: ``[schedule] method = "ppo"``; ``[run]`` (``seed``, ``checkpoint_seconds``);
+``[ppo]`` (every field of :class:`hopper.rl.ppo.PPOSettings` but the seed); ``[eval]`` (``n``,
+``horizons``, ``dt``, ``success``).  Nothing here prints; :func:`run_ppo` reports through its
+``log`` callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hopper.config import ConfigError
+from hopper.integrate import CRITERIA
+from hopper.rl.ppo import PPOSettings
+
+__all__ = ["PPORunConfig", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
+
+CHECKPOINT_DIR = "checkpoint"
+_SECTIONS = ("schedule", "run", "ppo", "eval")
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """The final report's evaluation (metric.md §2-§3)."""
+
+    n: int = field(default=10000, metadata={"doc": "the first n starts of the frozen set"})
+    horizons: tuple[float, ...] = field(
+        default=(5.0, 20.0), metadata={"unit": "s", "doc": "horizons; the first is the headline"}
+    )
+    dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
+    success: str = field(default="upright", metadata={"doc": "criterion of the headline"})
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n, int) and not isinstance(self.n, bool) and self.n >= 1):
+            raise ConfigError("eval.n", self.n, "a positive number of starts")
+        hs = tuple(float(h) for h in self.horizons)
+        if not hs or not all(math.isfinite(h) and h > 0 for h in hs):
+            raise ConfigError("eval.horizons", self.horizons, "positive seconds, e.g. [5.0, 20.0]")
+        object.__setattr__(self, "horizons", hs)
+        if not (isinstance(self.dt, int | float) and math.isfinite(self.dt) and self.dt > 0):
+            raise ConfigError("eval.dt", self.dt, "a positive step [s]")
+        if self.success not in CRITERIA:
+            raise ConfigError("eval.success", self.success, f"one of {', '.join(CRITERIA)}")
+
+
+@dataclass(frozen=True)
+class PPORunConfig:
+    """A resolved PPO training configuration."""
+
+    ppo: PPOSettings
+    eval: EvalSettings = field(default_factory=EvalSettings)
+    checkpoint_seconds: float = field(default=60.0, metadata={"unit": "s"})
+
+    #: Keys a ``--resume`` may change (how the run executes, not what it learns).
+    RESUME_KEYS = ("run.checkpoint_seconds", "ppo.threads", "ppo.torch_threads")
+
+    def to_dict(self) -> dict[str, Any]:
+        ppo = self.ppo.to_dict()
+        seed = ppo.pop("seed")
+        return {
+            "schedule": {"method": "ppo"},
+            "run": {"seed": seed, "checkpoint_seconds": self.checkpoint_seconds},
+            "ppo": ppo,
+            "eval": {**dataclasses.asdict(self.eval), "horizons": list(self.eval.horizons)},
+        }
+
+
+def is_ppo_config(data: Mapping[str, Any]) -> bool:
+    """Whether a configuration's ``schedule.method`` is ``ppo``."""
+    schedule = data.get("schedule")
+    return isinstance(schedule, Mapping) and schedule.get("method") == "ppo"
+
+
+def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
+    """Check and resolve a PPO configuration (``ConfigError`` naming the key on bad input)."""
+    for sec in data:
+        if sec not in _SECTIONS:
+            raise ConfigError(sec, data[sec], f"sections of a PPO run: {', '.join(_SECTIONS)}")
+    run = dict(data.get("run", {}))
+    for k in run:
+        if k not in ("seed", "checkpoint_seconds"):
+            raise ConfigError(f"run.{k}", run[k], "run keys of PPO: seed, checkpoint_seconds")
+    extra = set(data.get("schedule", {})) - {"method"}
+    if extra:
+        raise ConfigError(f"schedule.{sorted(extra)[0]}", None, "PPO's schedule has only method")
+    ppo = dict(data.get("ppo", {}))
+    if "seed" in ppo:
+        raise ConfigError("ppo.seed", ppo["seed"], "the seed is run.seed")
+    known = {f.name for f in dataclasses.fields(PPOSettings)} - {"seed"}
+    for k in ppo:
+        if k not in known:
+            raise ConfigError(f"ppo.{k}", ppo[k], f"PPO settings: {', '.join(sorted(known))}")
+    try:
+        settings = PPOSettings.from_dict({**ppo, "seed": run.get("seed", 0)})
+    except (ValueError, TypeError) as exc:
+        raise ConfigError("ppo", ppo, str(exc)) from None
+    ev = dict(data.get("eval", {}))
+    eval_known = {f.name for f in dataclasses.fields(EvalSettings)}
+    for k in ev:
+        if k not in eval_known:
+            raise ConfigError(f"eval.{k}", ev[k], f"eval keys: {', '.join(sorted(eval_known))}")
+    if "horizons" in ev:
+        ev["horizons"] = tuple(ev["horizons"])
+    cps = run.get("checkpoint_seconds", 60.0)
+    if not (isinstance(cps, int | float) and math.isfinite(cps) and cps > 0):
+        raise ConfigError("run.checkpoint_seconds", cps, "a positive number of seconds")
+    return PPORunConfig(ppo=settings, eval=EvalSettings(**ev), checkpoint_seconds=float(cps))
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    from hopper.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def run_ppo(
+    cfg: PPORunConfig,
+    out: Path,
+    *,
+    resume: bool = False,
+    log: Callable[[str], object] | None = None,
+    progress_seconds: float = 30.0,
+) -> dict[str, Any]:
+    """Train (or resume) PPO in ``out``, export, evaluate and report; returns the report.
+
+    ``log`` receives a line at the start, at most every ``progress_seconds`` during training
+    (what step, how far along), and at each later step.  Raises ``KeyboardInterrupt`` after
+    writing a checkpoint when interrupted.
+    """
+    from hopper.io import provenance, write_json
+    from hopper.rl.ppo import export_controller, save_run, train_ppo
+
+    say = log if log is not None else (lambda _msg: None)
+    out.mkdir(parents=True, exist_ok=True)
+    ck = out / CHECKPOINT_DIR
+    resume_state: dict[str, Any] | None = None
+    if resume:
+        record = json.loads((ck / "record.json").read_text(encoding="utf-8"))
+        resume_state = {"model": ck / "model.zip", "record": record}
+        say(f"resuming from {record['env_steps']} environment steps")
+    else:
+        write_json(
+            out / "config.json",
+            {
+                "format": "hopper-train-config-1",
+                "config": cfg.to_dict(),
+                "seeds": {"run.seed": cfg.ppo.seed, "note": "PPO, torch and the drops"},
+                "provenance": provenance(),
+            },
+        )
+        (out / "log.jsonl").unlink(missing_ok=True)
+    s = cfg.ppo
+    last = {"checkpoint": time.monotonic(), "said": 0.0}
+
+    def checkpoint(model: Any, record: dict[str, Any]) -> None:
+        ck.mkdir(exist_ok=True)
+        tmp = ck / "model.tmp.zip"
+        model.save(tmp)
+        os.replace(tmp, ck / "model.zip")
+        _atomic_write_text(ck / "record.json", json.dumps(record))
+
+    def on_rollout(model: Any, record: dict[str, Any]) -> None:
+        row = record["curve"][-1]
+        with open(out / "log.jsonl", "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(row) + "\n")
+        now = time.monotonic()
+        if now - last["checkpoint"] >= cfg.checkpoint_seconds:
+            checkpoint(model, record)
+            last["checkpoint"] = now
+        if now - last["said"] >= progress_seconds:
+            last["said"] = now
+            done = row["simulated_s"] / s.sim_seconds
+            say(
+                f"train: {row['simulated_s']:.0f} of {s.sim_seconds:.0f} simulated s "
+                f"({100 * min(done, 1.0):.0f}%), {int(row['episodes'])} episodes, mean episode "
+                f"{row['mean_episode_s']:.2f} s, {row['wall_s']:.0f} s wall"
+            )
+        state["model"], state["record"] = model, record
+
+    state: dict[str, Any] = {}
+    say(
+        f"train: PPO, {s.sim_seconds:g} simulated s, {s.n_envs} hoppers, horizon {s.horizon:g} s,"
+        f" terminate on {s.terminate_on}, warm start {s.warm_start or 'none'}"
+    )
+    try:
+        model, record = train_ppo(s, on_rollout=on_rollout, resume=resume_state)
+    except KeyboardInterrupt:
+        if "model" in state:
+            checkpoint(state["model"], state["record"])
+        raise
+    checkpoint(model, record)
+    save_run(out, model, record)
+    controller = export_controller(model, record)
+    from hopper.weights import save_controller
+
+    save_controller(out / "best.npz", controller, extra={"training": _short(record)})
+    _plot_curve(record, out / "learning_curve.png")
+    say(f"evaluate: {cfg.eval.n} frozen starts, dt {cfg.eval.dt:g} s, under {cfg.eval.success}")
+    report = _evaluate(cfg, controller, record, out)
+    return report
+
+
+def _short(record: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in record.items() if k != "curve"}
+
+
+def _plot_curve(record: dict[str, Any], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from hopper.viz.maps import save_figure
+
+    curve = record.get("curve") or []
+    fig = Figure(figsize=(8, 4.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot([r["simulated_s"] for r in curve], [r["mean_episode_s"] for r in curve], lw=1.4)
+    ax.axhline(record["env"]["horizon"], color="0.5", lw=0.8, ls="--", label="episode length")
+    ax.set_xlabel("simulated training time [s]")
+    ax.set_ylabel("mean episode length [s] (last 100)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(f"PPO (seed {record['seed']}): {record['episodes']} episodes", fontsize="medium")
+    save_figure(fig, path)
+
+
+def _evaluate(
+    cfg: PPORunConfig, controller: Any, record: dict[str, Any], out: Path
+) -> dict[str, Any]:
+    from hopper.analysis.ros import compare_evaluations, evaluate_controller, json_ready
+    from hopper.controllers import make_controller
+    from hopper.evalset import first_frozen_starts
+    from hopper.io import provenance, write_json
+    from hopper.params import preset
+
+    model = preset(cfg.ppo.preset)
+    states, source = first_frozen_starts(cfg.eval.n, model)
+    t0 = time.monotonic()
+    evals = {}
+    for name, c in (("learned", controller), ("raibert", make_controller("raibert"))):
+        evals[name] = evaluate_controller(
+            c, states, model=model, dt=cfg.eval.dt, horizons=cfg.eval.horizons, threads=0,
+            criterion=cfg.eval.success,
+        )  # fmt: skip
+    report = {
+        "format": "hopper-train-report-1",
+        "method": "ppo",
+        "eval": {
+            "set": source,
+            "horizons": list(cfg.eval.horizons),
+            "dt": cfg.eval.dt,
+            "success": cfg.eval.success,
+            "seconds": round(time.monotonic() - t0, 3),
+        },
+        "results": {name: ev.to_dict() for name, ev in evals.items()},
+        "paired": {
+            f"learned_vs_raibert@{T:g}s": compare_evaluations(
+                evals["learned"], evals["raibert"], T
+            ).to_dict()
+            for T in cfg.eval.horizons
+        },
+        "training": _short(record),
+        "config": cfg.to_dict(),
+        "provenance": provenance(),
+    }
+    write_json(out / "report.json", json_ready(report))
+    _atomic_write_text(out / "report.md", _markdown(report))
+    return report
+
+
+def _markdown(r: dict[str, Any]) -> str:
+    ev, tr = r["eval"], r["training"]
+    hs = ev["horizons"]
+    lines = [
+        "# Training report (PPO)",
+        "",
+        f"{ev['set'].get('used', ev['set'].get('n'))} starts of {ev['set']['source']}, RK4 "
+        f"dt = {ev['dt']:g} s; headline criterion `{ev['success']}` (metric.md §2).",
+        "",
+        "| controller | " + " | ".join(f"{c}@{T:g}s" for T in hs for c in CRITERIA) + " |",
+        "|---|" + "---|" * (len(hs) * len(CRITERIA)),
+    ]
+    for name, s in r["results"].items():
+        cells = []
+        for T in hs:
+            by = next(b for b in s["by_horizon"] if math.isclose(b["horizon"], T))
+            cells += [f"{100 * by['criteria'][c]['ros']:.2f}%" for c in CRITERIA]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Paired with Raibert's controller (exact McNemar test):", ""]
+    for key, p in r["paired"].items():
+        lines.append(
+            f"- {key}: both {p['both']}, only learned {p['only_a']}, only raibert "
+            f"{p['only_b']}, neither {p['neither']}; p = {p['mcnemar_p']:.3g}"
+        )
+    lines += [
+        "",
+        "## Training",
+        "",
+        f"- PPO, seed {tr['seed']}, {tr['n_envs']} hoppers; {tr['simulated_seconds']:.0f} "
+        f"simulated s, {tr['episodes']} episodes, {tr['wall_s']:.0f} s of wall time"
+        + (" (resumed from a checkpoint)" if tr.get("resumed") else "")
+        + ".",
+        f"- warm start: {tr.get('warm_start', {}).get('kind', 'none')}.",
+        f"- episode end: {tr['env']['terminate_on']}; upright bonus "
+        f"{tr['env']['upright_bonus']:g} per second.",
+        "",
+        "![learning curve](learning_curve.png)",
+    ]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,75 @@
+"""PPO through ``hopper train``: the run directory, resume, bad configuration (hopper.rl.run)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from hopper.cli import main
+from hopper.config import ConfigError
+from hopper.rl.run import ppo_config_from_dict
+from hopper.weights import load_controller
+
+SMOKE = str(Path(__file__).resolve().parents[1] / "configs" / "ppo_smoke.toml")
+
+
+def test_a_ppo_run_writes_its_directory_and_resumes(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "run"
+    assert main(["train", "--config", SMOKE, "--out", str(out)]) == 0
+    files = ("config.json", "log.jsonl", "best.npz", "report.md", "report.json")
+    for name in (*files, "learning_curve.png", "checkpoint/model.zip", "checkpoint/record.json"):
+        assert (out / name).is_file(), name
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and rows[1]["env_steps"] == 2 * 4 * 32
+    report = json.loads((out / "report.json").read_text())
+    assert report["eval"]["success"] == "upright"
+    assert set(report["results"]["learned"]["criteria"]) == {"com", "clear", "upright"}
+    controller = load_controller(out / "best.npz")
+    assert controller.name == "mlp" and controller.control_period == pytest.approx(0.01)
+    # A finished run resumes to the same weights (nothing left to learn) and reports again.
+    assert main(["train", "--out", str(out), "--resume"]) == 0
+    assert load_controller(out / "best.npz").weights.tobytes() == controller.weights.tobytes()
+    # A second fresh run in the same directory is refused; so is a changed setting on resume.
+    assert main(["train", "--config", SMOKE, "--out", str(out)]) == 2
+    assert main(["train", "--out", str(out), "--resume", "--set", "ppo.n_envs=8"]) == 2
+    assert "ppo.n_envs" in capsys.readouterr().err
+
+
+def test_the_same_seed_trains_the_same_policy(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert main(["train", "--config", SMOKE, "--out", str(out), "--set", "eval.n=2"]) == 0
+    wa = load_controller(a / "best.npz").weights
+    wb = load_controller(b / "best.npz").weights
+    assert wa.tobytes() == wb.tobytes()
+    assert main(["train", "--config", SMOKE, "--out", str(tmp_path / "c"), "--seed", "1",
+                 "--set", "eval.n=2"]) == 0  # fmt: skip
+    assert load_controller(tmp_path / "c" / "best.npz").weights.tobytes() != wa.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("data", "key"),
+    [
+        ({"schedule": {"method": "ppo"}, "ppo": {"n_envz": 3}}, "ppo.n_envz"),
+        ({"schedule": {"method": "ppo"}, "ppo": {"seed": 3}}, "ppo.seed"),
+        ({"schedule": {"method": "ppo"}, "eval": {"success": "spinning"}}, "eval.success"),
+        ({"schedule": {"method": "ppo"}, "eval": {"n": 0}}, "eval.n"),
+        ({"schedule": {"method": "ppo"}, "line_search": {}}, "line_search"),
+        ({"schedule": {"method": "ppo"}, "run": {"workers": 2}}, "run.workers"),
+    ],
+)
+def test_bad_ppo_configuration_names_the_key(data: dict, key: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        ppo_config_from_dict(data)
+    assert exc.value.key == key
+
+
+def test_bad_ppo_setting_on_the_command_line_exits_2(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    args = ["train", "--config", SMOKE, "--out", str(tmp_path / "x")]
+    assert main([*args, "--set", "ppo.terminate_on=body"]) == 2
+    assert "terminate_on" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
