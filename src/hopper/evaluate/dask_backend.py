@@ -40,13 +40,14 @@ import math
 import os
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from hopper.controllers import Controller
 from hopper.evaluate.backends import _BackendBase, plan_chunks
-from hopper.integrate import RewardParams, SimulationResult, simulate
+from hopper.integrate import RewardParams, SimulationResult, SuccessParams, simulate
 from hopper.objective import ObjectiveConfig, Task, reward_matrix
 from hopper.params import ModelParams
 
@@ -496,6 +497,9 @@ class DaskBackend(_BackendBase):
         record_every: int = 0,
         weight_index: np.ndarray | None = None,
         threads: int = 1,
+        upright_horizons: Sequence[float] | None = None,
+        success: SuccessParams | None = None,
+        stop_on: str = "com",
     ) -> SimulationResult:
         """:func:`hopper.integrate.simulate` with the starts spread over the cluster.
 
@@ -526,6 +530,9 @@ class DaskBackend(_BackendBase):
             "horizon": horizon,
             "reward": reward,
             "record_every": record_every,
+            "upright_horizons": upright_horizons,
+            "success": success,
+            "stop_on": stop_on,
         }
         if B == 0 or single:
             return simulate(x0, controller, weight_index=weight_index, threads=1, **options)
@@ -553,11 +560,12 @@ class DaskBackend(_BackendBase):
 def _concatenate(parts: list[SimulationResult]) -> SimulationResult:
     """One :class:`SimulationResult` from results on consecutive blocks of starts."""
     first = parts[0]
-    shared = {"times", "dt", "horizon"}  # the same for every block
+    # Arrays of the same value for every block; the other arrays hold one row per start, and
+    # what is not an array (step, horizon, settings) is the same for every block.
+    shared = {"times", "upright_horizons"}
     changes: dict[str, Any] = {}
     for f in dataclasses.fields(first):
-        if f.name in shared:
-            continue
         values = [getattr(p, f.name) for p in parts]
-        changes[f.name] = None if values[0] is None else np.concatenate(values, axis=0)
+        if f.name not in shared and isinstance(values[0], np.ndarray):
+            changes[f.name] = np.concatenate(values, axis=0)
     return dataclasses.replace(first, **changes)
