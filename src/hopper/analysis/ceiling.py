@@ -87,10 +87,29 @@ import numpy as np
 
 from hopper.analysis.stats import wilson_interval
 from hopper.controllers import Controller, HeldControls, NetworkSpec, controls
-from hopper.integrate import CAUSE_NONE, RewardParams, horizon_steps, simulate
+from hopper.integrate import (
+    CAUSE_NONE,
+    CRITERIA,
+    RewardParams,
+    SuccessParams,
+    horizon_steps,
+    simulate,
+)
 from hopper.optim.cmaes import CMAES, CMAESSettings
-from hopper.params import ModelParams
-from hopper.state import N_STATE, PHI, PHI_DOT, com_position, com_velocity, wrap_angle
+from hopper.params import P_M, ModelParams, P_m, P_r1, P_r2
+from hopper.state import (
+    N_STATE,
+    PHI,
+    PHI_DOT,
+    R_DOT,
+    THETA,
+    THETA_DOT,
+    X_FT_DOT,
+    R,
+    com_position,
+    com_velocity,
+    wrap_angle,
+)
 
 __all__ = [
     "CeilingSettings",
@@ -110,6 +129,8 @@ __all__ = [
 _DEFAULT_SPEC = NetworkSpec()
 #: Spacing of the recorded samples of the warm-start run and of :func:`replay` [s].
 RECORD_PERIOD = 1e-3
+#: Spacing of the samples of the closed-loop part (``upright``) that grade its last second [s].
+UPRIGHT_WATCH_PERIOD = 1e-2
 
 
 def _fail(name: str, value: object, allowed: str) -> NoReturn:
@@ -123,7 +144,8 @@ class CeilingSettings:
     Attributes
     ----------
     knots : segments of the zero-order-hold schedule over the horizon (``2 * knots``
-        parameters); ``horizon / knots`` must be a whole number of both step sizes.
+        parameters); ``horizon / knots`` must be a whole number of both step sizes.  Not used
+        under ``upright`` (``open_loop_knots`` instead).
     horizon : T [s] the schedule must keep the robot balanced for (paper §3: 5 s).
     popsize : CMA-ES samples per generation (λ).
     max_evaluations : budget per start, in rollouts at ``dt_search`` (a confirmation at
@@ -147,6 +169,18 @@ class CeilingSettings:
     u0_range : hip-torque range [N m] (model.md §6, :class:`hopper.controllers.NetworkSpec`).
     u1_range : leg-actuator velocity range [m/s] (same source).
     reward : shaping of the reward (paper §3).
+    success_criterion : what the schedule must achieve (metric.md §2, thresholds of
+        :class:`hopper.integrate.SuccessParams`): ``"com"`` (default; refined by ``body_clear``
+        and ``recovered``), ``"clear"`` (the COM, the hip and the body's far end above the
+        ground on ``[0, T]``, an open-loop schedule over the whole horizon) or ``"upright"``
+        (``clear`` on ``[0, T]`` and upright and nearly still throughout ``[T - 1 s, T]``: an
+        open-loop schedule over the first ``open_loop`` seconds, then the controller itself
+        from the handover state to T).
+    open_loop : length of the open-loop prefix under ``upright`` [s]; at most ``T - 1 s`` (the
+        upright window lies in the closed-loop part), a whole number of the controller's
+        control periods.
+    open_loop_knots : hold segments of the open-loop prefix under ``upright``
+        (``2 * open_loop_knots`` parameters).
     """
 
     knots: int = field(default=25, metadata={"unit": "1"})
@@ -172,9 +206,14 @@ class CeilingSettings:
         default=_DEFAULT_SPEC.u1_range, metadata={"unit": "m/s", "source": "model.md §6"}
     )
     reward: RewardParams = field(default_factory=RewardParams)
+    success_criterion: str = field(default="com", metadata={"source": "metric.md §2"})
+    open_loop: float = field(default=2.0, metadata={"unit": "s"})
+    open_loop_knots: int = field(default=10, metadata={"unit": "1"})
 
     def __post_init__(self) -> None:
-        for name in ("knots", "popsize", "max_evaluations"):
+        if self.success_criterion not in CRITERIA:
+            _fail("success_criterion", self.success_criterion, f"one of {', '.join(CRITERIA)}")
+        for name in ("knots", "popsize", "max_evaluations", "open_loop_knots"):
             v = getattr(self, name)
             low = 2 if name == "popsize" else 1
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
@@ -188,6 +227,7 @@ class CeilingSettings:
             "recovered_angle",
             "recovered_rate",
             "recovered_speed",
+            "open_loop",
         ):
             v = getattr(self, name)
             if (
@@ -222,29 +262,64 @@ class CeilingSettings:
             object.__setattr__(self, name, (lo, hi))
         if not isinstance(self.reward, RewardParams):
             _fail("reward", self.reward, "a hopper.integrate.RewardParams")
+        if self.success_criterion != "com":
+            for name in ("body_clear", "recovered"):
+                if getattr(self, name):
+                    _fail(name, True, f"False under success_criterion {self.success_criterion!r}")
+        window = SuccessParams().window
+        if self.success_criterion == "upright" and self.open_loop > self.horizon - window:
+            _fail("open_loop", self.open_loop, f"at most horizon - {window:g} s")
+        span = "open_loop / open_loop_knots" if self.upright else "horizon / knots"
         for name in ("dt_search", "dt_confirm"):
             try:
                 horizon_steps(self.segment, getattr(self, name))
+                if self.upright:
+                    horizon_steps(self.horizon - self.open_loop, getattr(self, name))
             except ValueError:
                 _fail(
                     name,
                     getattr(self, name),
-                    f"a step that divides the segment horizon / knots = {self.segment!r} s",
+                    f"a step that divides the segment {span} = {self.segment!r} s"
+                    + (" and horizon - open_loop" if self.upright else ""),
                 )
+
+    @property
+    def upright(self) -> bool:
+        """Whether the schedule is an open-loop prefix followed by the controller."""
+        return self.success_criterion == "upright"
+
+    @property
+    def n_knots(self) -> int:
+        """Hold segments of the open-loop schedule (``knots``; ``open_loop_knots`` upright)."""
+        return self.open_loop_knots if self.upright else self.knots
+
+    @property
+    def span(self) -> float:
+        """Length of the open-loop schedule [s] (``horizon``; ``open_loop`` under upright)."""
+        return self.open_loop if self.upright else self.horizon
 
     @property
     def segment(self) -> float:
         """Length of one hold segment [s]."""
-        return self.horizon / self.knots
+        return self.span / self.n_knots
 
     @property
     def dimension(self) -> int:
-        """Parameters of a schedule (``2 * knots``)."""
-        return 2 * self.knots
+        """Parameters of a schedule (``2 * n_knots``)."""
+        return 2 * self.n_knots
 
     @property
     def criterion(self) -> str:
         """The success criterion in words."""
+        if self.success_criterion == "clear":
+            return "clear (COM, hip and the body's far end above the ground on [0, T])"
+        if self.upright:
+            sp = SuccessParams()
+            return (
+                f"upright (clear on [0, T], and |phi| <= {sp.max_body_angle:g} rad and "
+                f"|x_com_dot| <= {sp.max_com_speed:g} m/s throughout [T - {sp.window:g} s, T]); "
+                f"open loop for the first {self.open_loop:g} s, then the controller"
+            )
         text = "body clear" if self.body_clear else "COM above ground"
         if self.recovered:
             text += (
@@ -259,8 +334,8 @@ class CeilingSettings:
         return self.dt_search / self.dt_confirm
 
     def knot_times(self) -> np.ndarray:
-        """``(knots + 1,)`` segment boundaries [s]."""
-        return np.arange(self.knots + 1) * self.segment
+        """``(n_knots + 1,)`` segment boundaries [s]."""
+        return np.arange(self.n_knots + 1) * self.segment
 
     def to_dict(self) -> dict[str, Any]:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -315,18 +390,28 @@ class ScheduleOutcome:
     ----------
     t_fall : (B,) time the success criterion first failed [s], ``horizon`` if it never did:
         the fall time (COM at the ground, or a non-finite state), or with ``body_clear`` the
-        earlier of that and the start of the segment in which the body first touched.
-    fell : (B,) bool, the COM reached the ground (or the state became non-finite).
+        earlier of that and the start of the segment in which the body first touched; under
+        ``clear`` the first ``clear`` violation; under ``upright`` that, or for the rows clear
+        on ``[0, T]`` the first violation of the upright bounds in ``[T - 1 s, T]``.
+    fell : (B,) bool, the COM reached the ground (or the state became non-finite); under
+        ``clear`` and ``upright``: ``clear`` was violated.
     touched : (B,) bool, the hip or the body COM reached the ground before the end.
-    survived : (B,) bool, the COM (with ``body_clear``: also the body) stayed up to the end.
-    success : (B,) bool, survived, and with ``recovered`` ended recovered.
+    survived : (B,) bool, the COM (with ``body_clear``: also the body; under ``clear`` and
+        ``upright``: ``clear``) held up to the end.
+    success : (B,) bool, survived, and with ``recovered`` ended recovered; under ``upright``:
+        and stayed within the upright bounds throughout the last second.
     violation : (B,) how far the end state is from recovered: the sum over body angle, body
         rate and COM speed of the excess over its limit divided by the limit (0: recovered;
-        0 too without ``recovered``; NaN for rows that did not survive).
+        0 too without ``recovered``; NaN for rows that did not survive).  Under ``upright``:
+        the mean over the last second (samples every ``UPRIGHT_WATCH_PERIOD``, or every
+        ``record_every`` step) of the relative excess of ``|phi_w|`` and ``|x_com_dot|`` over
+        their bounds, a graded measure for the search (success is decided by ``t_upright``).
     cause : (B,) int8 cause of the fall (:data:`hopper.integrate.CAUSE_NAMES`).
     shaped : (B,) shaped reward of paper §3 up to ``t_fall`` [s].
     min_body_height : (B,) lowest hip or body-COM height up to the end [m].
     final_state : (B, 12) state at the end (just past the fall, or at T).
+    t_upright : (B,) first time [s] in ``[T - 1 s, T]`` outside the upright bounds (``inf``:
+        none, a run that ended before, or a criterion other than ``upright``).
     trajectory : (B, S, 12) states every ``record_every`` steps (NaN after the end), or None.
     times : (S,) times of the recorded samples [s], or None.
     """
@@ -341,6 +426,7 @@ class ScheduleOutcome:
     shaped: np.ndarray
     min_body_height: np.ndarray
     final_state: np.ndarray
+    t_upright: np.ndarray
     trajectory: np.ndarray | None = None
     times: np.ndarray | None = None
 
@@ -354,18 +440,25 @@ def rollout(
     model: ModelParams | None = None,
     threads: int = 1,
     record_every: int = 0,
+    controller: Controller | None = None,
 ) -> ScheduleOutcome:
     """Simulate zero-order-hold control schedules, one segment per ``simulate`` call.
+
+    Under ``upright`` the schedule covers the first ``open_loop`` seconds and ``controller``
+    runs from the handover state to T (one more ``simulate`` call, stopped at the first
+    ``clear`` violation, watching the upright bounds over the last second); a state machine's
+    mode and a sampled controller's hold restart at the handover.
 
     Parameters
     ----------
     x0 : (B, 12) initial states (one per schedule).
-    schedule : (B, knots, 2) controls [N m, m/s] held over each segment.
+    schedule : (B, n_knots, 2) controls [N m, m/s] held over each segment.
     settings : the schedule's horizon, knots, criterion and reward.
     dt : RK4 step [s]; must divide the segment length.
     model : the plant (default: the ``tedrake`` preset).
     threads : threads of :func:`hopper.integrate.simulate` (bit-identical for any value).
     record_every : record every k-th step into ``trajectory`` (0: nothing).
+    controller : the controller after the handover (required under ``upright``, else unused).
 
     Returns
     -------
@@ -374,7 +467,9 @@ def rollout(
     model = model if model is not None else ModelParams()
     X = np.ascontiguousarray(np.asarray(x0, dtype=np.float64))
     U = np.asarray(schedule, dtype=np.float64)
-    K = settings.knots
+    K = settings.n_knots
+    if settings.upright:
+        _check_controller(settings, controller)
     if X.ndim != 2 or X.shape[1] != N_STATE:
         raise ValueError(f"x0 has shape {X.shape}; expected (B, {N_STATE})")
     B = X.shape[0]
@@ -391,16 +486,21 @@ def rollout(
     cause = np.full(B, CAUSE_NONE, dtype=np.int8)
     shaped = np.zeros(B)
     clear = np.full(B, np.inf)
+    t_upright = np.full(B, np.inf)
+    stop_on = "com" if settings.success_criterion == "com" else "clear"
+    n_tail = horizon_steps(T - settings.open_loop, dt) if settings.upright else 0
     traj = times = None
     if record_every:
         per = n_seg // record_every
-        if per * record_every != n_seg:
+        if per * record_every != n_seg or n_tail % record_every:
             raise ValueError(
                 f"record_every={record_every!r} must divide the {n_seg} steps of a segment"
+                + (f" and the {n_tail} steps after the handover" if n_tail else "")
             )
-        traj = np.full((B, K * per + 1, N_STATE), np.nan)
+        n_samples = K * per + 1 + n_tail // record_every
+        traj = np.full((B, n_samples, N_STATE), np.nan)
         traj[:, 0] = X
-        times = np.arange(K * per + 1) * (record_every * dt)
+        times = np.arange(n_samples) * (record_every * dt)
     for k in range(K):
         rows = np.flatnonzero(alive)
         if rows.size == 0:
@@ -408,7 +508,7 @@ def rollout(
         res = simulate(
             state[rows], HeldControls(U[rows, k]), model=model, dt=dt, horizon=seg,
             reward=settings.reward, weight_index=np.arange(rows.size), threads=threads,
-            record_every=record_every,
+            record_every=record_every, stop_on=stop_on,
         )  # fmt: skip
         state[rows] = res.final_state
         shaped[rows] += res.reward_shaped
@@ -432,21 +532,130 @@ def rollout(
             t_fall[f] = np.where(touched[f], np.minimum(t_fall[f], k * seg), t_fall[f])
     survived = ~fell & ~touched if settings.body_clear else ~fell
     violation = np.full(B, np.nan)
-    violation[survived] = _violation(state[survived], settings, model.to_array())
+    if settings.upright:
+        assert controller is not None
+        rows = np.flatnonzero(alive)
+        if rows.size:
+            _closed_loop_tail(
+                rows, state, controller, settings, dt, n_tail, model, threads, record_every,
+                traj, K * (n_seg // record_every) if record_every else 0,
+                t_fall, fell, touched, cause, shaped, clear, t_upright, violation,
+            )  # fmt: skip
+        survived = ~fell
+    else:
+        violation[survived] = _violation(state[survived], settings, model.to_array())
+    success = survived & (violation == 0.0)
+    if settings.upright:
+        success = survived & np.isinf(t_upright)
     return ScheduleOutcome(
         t_fall=t_fall,
         fell=fell,
         touched=touched,
         survived=survived,
-        success=survived & (violation == 0.0),
+        success=success,
         violation=violation,
         cause=cause,
         shaped=shaped,
         min_body_height=clear,
         final_state=state,
+        t_upright=t_upright,
         trajectory=traj,
         times=times,
     )
+
+
+def _check_controller(settings: CeilingSettings, controller: Controller | None) -> None:
+    """The controller after the handover of an ``upright`` schedule: one, whose sampling
+    period (if any) divides the open-loop prefix."""
+    if controller is None:
+        raise ValueError("success_criterion 'upright' needs the controller that takes over")
+    if controller.population_size != 1:
+        raise ValueError("the controller after the handover must be one weight vector")
+    period = float(getattr(controller, "control_period", 0.0))
+    if period > 0.0:
+        n = settings.open_loop / period
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise ValueError(
+                f"open_loop={settings.open_loop!r} s must be a whole number of the controller's "
+                f"control periods ({period!r} s)"
+            )
+
+
+def _com_x_velocity(states: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Whole-robot COM horizontal speed [m/s] of states (..., 12) (model.md §1)."""
+    M, m, r1, r2 = p[P_M], p[P_m], p[P_r1], p[P_r2]
+    th, ph, r = states[..., THETA], states[..., PHI], states[..., R]
+    mu = m * r1 + M * r
+    return states[..., X_FT_DOT] + (
+        M * states[..., R_DOT] * np.sin(th)
+        + mu * states[..., THETA_DOT] * np.cos(th)
+        + M * r2 * states[..., PHI_DOT] * np.cos(ph)
+    ) / (m + M)
+
+
+def _closed_loop_tail(
+    rows: np.ndarray,
+    state: np.ndarray,
+    controller: Controller,
+    settings: CeilingSettings,
+    dt: float,
+    n_tail: int,
+    model: ModelParams,
+    threads: int,
+    record_every: int,
+    traj: np.ndarray | None,
+    offset: int,
+    t_fall: np.ndarray,
+    fell: np.ndarray,
+    touched: np.ndarray,
+    cause: np.ndarray,
+    shaped: np.ndarray,
+    clear: np.ndarray,
+    t_upright: np.ndarray,
+    violation: np.ndarray,
+) -> None:
+    """The controller from the handover states ``state[rows]`` to T (``upright``), in place.
+
+    Times are shifted by ``open_loop``; ``traj[:, offset + 1:]`` receives the recorded states.
+    """
+    sp = SuccessParams()
+    T0 = settings.open_loop
+    tail = n_tail * dt
+    watch = record_every or max(1, round(UPRIGHT_WATCH_PERIOD / dt))
+    while n_tail % watch:
+        watch -= 1
+    res = simulate(
+        state[rows], controller, model=model, dt=dt, horizon=tail, reward=settings.reward,
+        threads=threads, record_every=watch, upright_horizons=(tail,), success=sp,
+        stop_on="clear",
+    )  # fmt: skip
+    assert res.trajectory is not None and res.times is not None
+    state[rows] = res.final_state
+    shaped[rows] += res.reward_shaped
+    clear[rows] = np.minimum(clear[rows], res.min_body_height)
+    if traj is not None:
+        traj[rows, offset + 1 :] = res.trajectory[:, 1:]
+    f = rows[res.fell]
+    t_fall[f] = T0 + res.t_fall[res.fell]
+    fell[f] = True
+    cause[f] = res.cause[res.fell]
+    touched[rows] |= ~(res.min_body_height > 0.0)
+    ok = ~res.fell
+    up = rows[ok]
+    t_up = T0 + res.t_upright[ok, 0]
+    t_upright[up] = t_up
+    t_fall[up] = np.minimum(t_up, settings.horizon)
+    # The graded distance from upright over the last second, on the recorded samples.
+    sel = res.times >= tail - sp.window - 1e-9
+    X = res.trajectory[ok][:, sel]
+    p = model.to_array()
+    phi = np.abs(np.mod(X[..., PHI] + math.pi, 2.0 * math.pi) - math.pi)
+    vx = np.abs(_com_x_velocity(X, p))
+    excess = (
+        np.maximum(phi - sp.max_body_angle, 0.0) / sp.max_body_angle
+        + np.maximum(vx - sp.max_com_speed, 0.0) / sp.max_com_speed
+    )
+    violation[up] = excess.mean(axis=1) if excess.shape[1] else 0.0
 
 
 def _violation(states: np.ndarray, s: CeilingSettings, p: np.ndarray) -> np.ndarray:
@@ -473,11 +682,12 @@ def warm_start_actions(
 ) -> np.ndarray:
     """The controller's own controls along its closed-loop run, as a normalised schedule.
 
-    Simulates ``controller`` from ``x0`` (12,) at ``dt_confirm`` over the horizon, evaluates the
+    Simulates ``controller`` from ``x0`` (12,) at ``dt_confirm`` over the schedule's span (the
+    horizon; the open-loop prefix under ``upright``), evaluates the
     controls on the recorded states (every ~1 ms) with :func:`hopper.controllers.controls` (the
     compiled evaluation of the simulator; a state machine's mode is read off each state's
     phase), and averages them over each segment.  Segments after the fall get zeros (nothing
-    to copy).  Returns ``(knots, 2)`` actions in ``[-1, 1]`` (controls beyond the ranges, e.g.
+    to copy).  Returns ``(n_knots, 2)`` actions in ``[-1, 1]`` (controls beyond the ranges, e.g.
     the unlimited torque of Raibert's controller, are clipped).
     """
     model = model if model is not None else ModelParams()
@@ -488,7 +698,7 @@ def warm_start_actions(
         rec -= 1
     res = simulate(
         np.asarray(x0, dtype=np.float64), controller, model=model, dt=dt,
-        horizon=settings.horizon, reward=settings.reward, record_every=rec,
+        horizon=settings.span, reward=settings.reward, record_every=rec,
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     states = res.trajectory
@@ -501,8 +711,8 @@ def warm_start_actions(
     # first sample, at t = 0, opens the first segment.
     seg_of = np.clip(np.ceil(res.times / settings.segment - 1e-9).astype(np.int64) - 1, 0, None)
     seg_of[0] = 0
-    out = np.tile(c, (settings.knots, 1))
-    for k in range(settings.knots):
+    out = np.tile(c, (settings.n_knots, 1))
+    for k in range(settings.n_knots):
         sel = (seg_of == k) & finite
         if sel.any():
             out[k] = u[sel].mean(axis=0)
@@ -538,8 +748,12 @@ class StartResult:
     generations : CMA-ES generations told (all restarts).
     restarts : CMA-ES restarts.
     wall_time : seconds spent on this start (shared generations split evenly); not reproducible.
-    controls : (knots, 2) the reported schedule [N m, m/s]: the first confirmed one if saved,
-        else the best-scoring candidate.
+    controls : (n_knots, 2) the reported schedule [N m, m/s]: the first confirmed one if saved,
+        else the best-scoring candidate (under ``upright``, the open-loop prefix; the
+        controller follows it).
+
+    Under ``upright`` and ``clear``, the times to fall are times of the criterion's first
+    violation (metric.md §2) and ``cause`` is that of the run's end.
     """
 
     position: int
@@ -621,7 +835,19 @@ class StartResult:
 def _score(out: ScheduleOutcome, s: CeilingSettings) -> np.ndarray:
     """``t_f + w R``, plus with ``recovered`` a bonus ``1 / (1 + violation)`` in (0, 1] for
     the rows that survived: survivors always outrank the fallen, and among them the ones ending
-    nearer to recovered rank higher."""
+    nearer to recovered rank higher.
+
+    Under ``upright``: the time ``clear`` held (T for the rows clear throughout) ``+ w R``, and
+    for the rows clear throughout a bonus in [0, 2]: the fraction of the last second before the
+    first upright violation plus ``1 / (1 + violation)`` (the mean relative excess over the
+    upright bounds in that second).  It is 2 exactly for the successes."""
+    if s.upright:
+        sp = SuccessParams()
+        T = s.horizon
+        frac = (np.minimum(out.t_upright, T) - (T - sp.window)) / sp.window
+        bonus = np.clip(frac, 0.0, 1.0) + 1.0 / (1.0 + np.nan_to_num(out.violation))
+        held = np.where(out.survived, T, out.t_fall)
+        return held + s.shaped_weight * out.shaped + np.where(out.survived, bonus, 0.0)
     score = out.t_fall + s.shaped_weight * out.shaped
     if s.recovered:
         score = score + np.where(out.survived, 1.0 / (1.0 + np.nan_to_num(out.violation)), 0.0)
@@ -638,11 +864,14 @@ class _Search:
         seed: int,
         settings: CeilingSettings,
         warm: np.ndarray | None,
+        controller: Controller | None = None,
     ) -> None:
         self.position = position
         self.x0 = x0
         self.seed = seed
         self.s = settings
+        # The controller after the handover (``upright``), else None: it plays no part.
+        self.controller = controller if settings.upright else None
         self.rng = np.random.default_rng(seed)
         self.opt: CMAES | None = None
         n = settings.dimension
@@ -721,8 +950,9 @@ class _Search:
             x, i = self.best_x, 0
             t0 = time.perf_counter()
             out = rollout(
-                self.x0[None, :], actions_to_controls(x.reshape(1, s.knots, 2), s),
+                self.x0[None, :], actions_to_controls(x.reshape(1, s.n_knots, 2), s),
                 settings=s, dt=s.dt_confirm, model=model, threads=threads,
+                controller=self.controller,
             )  # fmt: skip
             self.wall_time += time.perf_counter() - t0
             self.confirmations += 1
@@ -751,7 +981,7 @@ class _Search:
             generations=self.generations,
             restarts=self.restarts,
             wall_time=self.wall_time,
-            controls=actions_to_controls(x.reshape(s.knots, 2), s),
+            controls=actions_to_controls(x.reshape(s.n_knots, 2), s),
         )
 
 
@@ -775,12 +1005,18 @@ def _step(searches: list[_Search], *, model: ModelParams, threads: int) -> None:
     x0 = np.concatenate(
         [np.repeat(q.x0[None, :], k, axis=0) for q, k in zip(searches, sizes, strict=True)]
     )
-    U = actions_to_controls(X.reshape(-1, s.knots, 2), s)
-    out_s = rollout(x0, U, settings=s, dt=s.dt_search, model=model, threads=threads)
+    U = actions_to_controls(X.reshape(-1, s.n_knots, 2), s)
+    ctrl = searches[0].controller
+    out_s = rollout(
+        x0, U, settings=s, dt=s.dt_search, model=model, threads=threads, controller=ctrl
+    )
     out_c = out_s
     surv = np.flatnonzero(out_s.success)
     if surv.size:
-        conf = rollout(x0[surv], U[surv], settings=s, dt=s.dt_confirm, model=model, threads=threads)
+        conf = rollout(
+            x0[surv], U[surv], settings=s, dt=s.dt_confirm, model=model, threads=threads,
+            controller=ctrl,
+        )  # fmt: skip
         fields = {}
         for f in dataclasses.fields(out_s):
             if f.name in ("trajectory", "times"):
@@ -829,7 +1065,8 @@ def search_ceiling(
     rng : the generator; exactly ``n`` seeds are drawn from it first, one per start.
     settings : the search (default :class:`CeilingSettings`).
     model : the plant (default: the ``tedrake`` preset).
-    controller : the controller whose failures these are, for the warm start (None: zeros).
+    controller : the controller whose failures these are, for the warm start (None: zeros);
+        under ``upright`` it also takes over after the open-loop prefix (required).
     done : results already computed, by position (a resumed run): those starts are skipped
         and returned as given.  Their seeds must match the ones drawn here.
     progress : called with each finished :class:`StartResult` (in finishing order).
@@ -850,6 +1087,8 @@ def search_ceiling(
         raise ValueError(f"concurrent={concurrent!r} must be a positive integer")
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
         raise ValueError(f"threads={threads!r} must be 0 (all cores) or a positive integer")
+    if s.upright:
+        _check_controller(s, controller)
     n = X.shape[0]
     seeds = [int(v) for v in np.asarray(rng.integers(0, 2**63 - 1, size=n, dtype=np.int64))]
     results: dict[int, StartResult] = {}
@@ -871,7 +1110,7 @@ def search_ceiling(
             warm = None
             if controller is not None and s.warm_start:
                 warm = warm_start_actions(controller, X[i], settings=s, model=model)
-            q = _Search(i, X[i], seeds[i], s, warm)
+            q = _Search(i, X[i], seeds[i], s, warm, controller)
             q.wall_time += time.perf_counter() - t0
             active.append(q)
         _step(active, model=model, threads=threads)
@@ -907,10 +1146,12 @@ def search_start(
         raise ValueError(f"x0 has shape {np.shape(x0)}; expected one state (12,)")
     s = settings if settings is not None else CeilingSettings()
     model = model if model is not None else ModelParams()
+    if s.upright:
+        _check_controller(s, controller)
     warm = None
     if controller is not None and s.warm_start:
         warm = warm_start_actions(controller, X[0], settings=s, model=model)
-    q = _Search(0, X[0], int(seed), s, warm)
+    q = _Search(0, X[0], int(seed), s, warm, controller)
     while not q.done:
         _step([q], model=model, threads=threads)
     return q.result(model=model, threads=threads)
@@ -923,20 +1164,25 @@ def replay(
     settings: CeilingSettings,
     model: ModelParams | None = None,
     dt: float | None = None,
+    controller: Controller | None = None,
 ) -> ScheduleOutcome:
-    """One schedule ``(knots, 2)`` [N m, m/s] from ``x0`` (12,), recorded about every 1 ms.
+    """One schedule ``(n_knots, 2)`` [N m, m/s] from ``x0`` (12,), recorded about every 1 ms.
 
-    ``dt`` defaults to ``dt_confirm``.  The outcome's arrays have a leading axis of 1; its
+    ``dt`` defaults to ``dt_confirm``; ``controller`` takes over after the open-loop prefix
+    under ``upright``.  The outcome's arrays have a leading axis of 1; its
     ``trajectory[0]`` and ``times`` are ready for :func:`hopper.viz.strobe.plot_strobe`.
     """
     X = _check_states(x0)
     step = settings.dt_confirm if dt is None else float(dt)
     n_seg = horizon_steps(settings.segment, step)
+    n_tail = horizon_steps(settings.horizon - settings.open_loop, step) if settings.upright else 0
     rec = max(1, round(RECORD_PERIOD / step))
-    while n_seg % rec:
+    while n_seg % rec or n_tail % rec:
         rec -= 1
-    U = np.asarray(schedule, dtype=np.float64).reshape(1, settings.knots, 2)
-    return rollout(X, U, settings=settings, dt=step, model=model, record_every=rec)
+    U = np.asarray(schedule, dtype=np.float64).reshape(1, settings.n_knots, 2)
+    return rollout(
+        X, U, settings=settings, dt=step, model=model, record_every=rec, controller=controller
+    )
 
 
 # --------------------------------------------------------------------------- selection, summary
@@ -1015,6 +1261,7 @@ def summarise(
         "n": n,
         "horizon": settings.horizon,
         "criterion": settings.criterion,
+        "success_criterion": settings.success_criterion,
         "saved": k,
         "saved_fraction": k / n,
         "saved_ci_low": lo,

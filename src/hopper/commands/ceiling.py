@@ -8,6 +8,13 @@ zero-order hold, searched at ``--dt-search``, counted only if it also survives a
 ``--dt-confirm``).  Reports the fraction saved ("the controller could do better") and, for the
 rest, the best time to fall reached ("nothing was found").
 
+``--success`` names the criterion of metric.md §2, both for the controller's failures and for
+the schedules: ``com`` (the default), ``clear`` (an open-loop schedule over the horizon that
+keeps the COM, the hip and the body's far end above the ground), or ``upright`` (an open-loop
+schedule over the first ``--open-loop`` seconds, then the controller itself to T, which must
+keep ``clear`` and end upright and nearly still through the last second: open loop alone cannot
+hold a state upright).
+
 Writes under ``--out``: ``ceiling.npz`` and ``ceiling.json`` (per start: frozen-set index,
 body and hip angle, the controller's t_f, the best open-loop t_f, saved at each step size,
 the schedule; the resolved configuration, seed and provenance), ``ceiling.png`` (the failures on
@@ -40,15 +47,17 @@ from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
+    add_success_option,
     check_output_dir,
     model_from_args,
     output_lock,
     warn,
 )
 from hopper.commands.evaluate import NamedController, named_controller, progress_bar
+from hopper.controllers import Controller
 from hopper.evalset import EVAL_SET_SIZE, load_eval_set
 from hopper.initial_conditions import drop_states
-from hopper.integrate import CAUSE_NAMES
+from hopper.integrate import CAUSE_NAMES, SuccessParams
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
 
@@ -110,6 +119,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="RK4 step a schedule must also survive at to count [s] "
         f"(default: {_DEFAULTS.dt_confirm:g})",
     )  # fmt: skip
+    add_success_option(p)
+    p.add_argument(
+        "--horizon", type=float, default=_DEFAULTS.horizon, metavar="T",
+        help=f"horizon T [s] of the failures and of the search (default: {_DEFAULTS.horizon:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--open-loop", type=float, default=_DEFAULTS.open_loop, metavar="SECONDS",
+        help="--success upright: open-loop prefix before the controller takes over [s] "
+        f"(default: {_DEFAULTS.open_loop:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--open-loop-knots", type=int, default=_DEFAULTS.open_loop_knots, metavar="K",
+        help="--success upright: hold segments of the open-loop prefix "
+        f"(default: {_DEFAULTS.open_loop_knots})",
+    )  # fmt: skip
     p.add_argument(
         "--body-clear", action="store_true",
         help="require the stricter body-clear success (hip and body COM above the ground)",
@@ -163,6 +187,7 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
         ("--knots", args.knots, 1),
         ("--popsize", args.popsize, 2),
         ("--concurrent", args.concurrent, 1),
+        ("--open-loop-knots", args.open_loop_knots, 1),
     ):
         if value < low:
             raise CLIError(option, value, f"must be an integer >= {low}")
@@ -174,22 +199,41 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
         ("--sigma0", args.sigma0),
         ("--dt-search", args.dt_search),
         ("--dt-confirm", args.dt_confirm),
+        ("--horizon", args.horizon),
+        ("--open-loop", args.open_loop),
     ):
         if not (math.isfinite(value) and value > 0):
             raise CLIError(option, value, "must be a positive finite number")
-    segment = _DEFAULTS.horizon / args.knots
+    upright = args.success == "upright"
+    if args.success != "com":
+        for option, flag in (("--body-clear", args.body_clear), ("--recovered", args.recovered)):
+            if flag:
+                raise CLIError(option, "", f"applies to --success com only, not {args.success}")
+    if upright and args.open_loop > args.horizon - SuccessParams().window:
+        raise CLIError(
+            "--open-loop", args.open_loop,
+            f"must be at most --horizon - {SuccessParams().window:g} s "
+            "(the upright window lies after the handover)",
+        )  # fmt: skip
+    if upright:
+        segment = args.open_loop / args.open_loop_knots
+        where = f"{args.open_loop:g} s / --open-loop-knots and --horizon - --open-loop"
+    else:
+        segment = args.horizon / args.knots
+        where = f"{args.horizon:g} s / --knots"
     try:
         return CeilingSettings(
-            knots=args.knots, popsize=args.popsize, max_evaluations=args.evals_per_start,
-            sigma0=args.sigma0, dt_search=args.dt_search, dt_confirm=args.dt_confirm,
-            body_clear=args.body_clear, recovered=args.recovered,
-            warm_start=not args.no_warm_start,
+            knots=args.knots, horizon=args.horizon, popsize=args.popsize,
+            max_evaluations=args.evals_per_start, sigma0=args.sigma0, dt_search=args.dt_search,
+            dt_confirm=args.dt_confirm, body_clear=args.body_clear, recovered=args.recovered,
+            warm_start=not args.no_warm_start, success_criterion=args.success,
+            open_loop=args.open_loop, open_loop_knots=args.open_loop_knots,
         )  # fmt: skip
     except ValueError as exc:
         option = "--dt-confirm" if "dt_confirm" in str(exc) else "--dt-search"
         value = args.dt_confirm if option == "--dt-confirm" else args.dt_search
         raise CLIError(
-            option, value, f"must divide the hold segment {segment:g} s (5 s / --knots)"
+            option, value, f"must divide the hold segment {segment:g} s ({where})"
         ) from None
 
 
@@ -218,8 +262,25 @@ class _Pool:
         return int(self.states.shape[0])
 
 
+def _criterion_t_fall(
+    criterion: str,
+    t_fall: np.ndarray,
+    fell: np.ndarray,
+    t_clear: np.ndarray,
+    t_upright: np.ndarray,
+    horizon: float,
+) -> np.ndarray:
+    """(n,) first violation [s] of a criterion other than ``com`` on ``[0, T]``, capped at T.
+
+    ``t_upright`` (n,) is the first upright violation in T's last second (metric.md §2).
+    """
+    clear = np.minimum(t_clear, np.where(fell, t_fall, np.inf))
+    t = clear if criterion == "clear" else np.where(clear <= horizon, clear, t_upright)
+    return np.minimum(t, horizon)
+
+
 def _from_evaluation(
-    directory: str, nc: NamedController, model: ModelParams, horizon: float
+    directory: str, nc: NamedController, model: ModelParams, horizon: float, criterion: str
 ) -> _Pool:
     d = Path(directory)
     try:
@@ -258,6 +319,20 @@ def _from_evaluation(
     pool = _Pool(phi, alpha, states, {"evaluation": str(d), **config.get("starts", {})})
     pool.success = success[rows[0]]
     pool.t_fall = t_fall
+    own = config.get("success_criterion", "com")
+    if criterion != "com" or own != "com":
+        try:
+            pool.success = np.asarray(arrays[f"success_{criterion}"], dtype=np.bool_)[rows[0]]
+            if criterion != "com":
+                pool.t_fall = _criterion_t_fall(
+                    criterion, t_fall, np.asarray(arrays["fell"], dtype=np.bool_),
+                    np.asarray(arrays["t_clear"], dtype=np.float64),
+                    np.asarray(arrays["t_upright"], dtype=np.float64)[rows[0]], horizon,
+                )  # fmt: skip
+        except KeyError:
+            raise CLIError(
+                "--evaluation", directory, f"does not record the criterion --success {criterion}"
+            ) from None
     pool.source["evaluation_dt"] = dt
     return pool
 
@@ -283,15 +358,16 @@ def _evaluate_pool(
     out: Path,
 ) -> None:
     """The controller's outcomes on the pool, from the cache in ``out`` when it matches."""
-    key = _fingerprint(
-        {
-            "controller": nc.describe(),
-            "model": model.to_dict(),
-            "states_sha256": states_sha256(pool.states),
-            "dt": EVALUATION_DT,
-            "horizon": horizon,
-        }
-    )
+    what = {
+        "controller": nc.describe(),
+        "model": model.to_dict(),
+        "states_sha256": states_sha256(pool.states),
+        "dt": EVALUATION_DT,
+        "horizon": horizon,
+    }
+    if args.success != "com":
+        what["criterion"] = args.success
+    key = _fingerprint(what)
     cache = out / EVALUATION_CACHE
     if cache.exists():
         try:
@@ -305,12 +381,14 @@ def _evaluate_pool(
     with progress_bar(pool.n, enabled=not args.json, desc="evaluate") as progress:
         ev = evaluate_controller(
             nc.controller, pool.states, model=model, dt=EVALUATION_DT, horizons=(horizon,),
-            threads=args.threads, progress=progress,
+            threads=args.threads, progress=progress, criterion=args.success,
         )  # fmt: skip
     pool.t_fall = ev.t_fall
+    if args.success != "com":
+        pool.t_fall = np.minimum(ev.failure_time(args.success, horizon), ev.horizons[0])
     pool.success = ev.success[0]
     write_npz(
-        cache, t_fall=ev.t_fall, success=ev.success[0], fingerprint=np.array(key),
+        cache, t_fall=pool.t_fall, success=ev.success[0], fingerprint=np.array(key),
     )  # fmt: skip
 
 
@@ -369,12 +447,15 @@ def plot_ceiling(
     horizon: float,
     dt_search: float,
     dt_confirm: float,
+    criterion: str = "com",
+    open_loop: float | None = None,
 ) -> Any:
     """The studied failures on the (φ, φ − θ) plane of the Figure-3 map; returns the figure.
 
     Axes as :mod:`hopper.viz.maps` (radians, φ horizontal); the controller's own successes in
-    the pool are the light gray background.  Saved starts are filled when the saving
-    schedule also keeps the body clear of the ground, hollow when it does not.
+    the pool (under ``criterion``, metric.md §2) are the light gray background.  Saved starts
+    are filled when the saving schedule also keeps the body clear of the ground, hollow when
+    it does not.  ``open_loop`` [s]: the prefix before the controller takes over (``upright``).
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -415,9 +496,17 @@ def plot_ceiling(
     ax.set_yticks([-1.0, -0.5, 0.0, 0.5, 1.0])
     ax.set_xlabel("φ [rad]")
     ax.set_ylabel("φ − θ [rad]")
+    if criterion == "upright":
+        question = (
+            f"does {open_loop or 0:g} s of open loop, then {label}, keep it clear and end upright"
+        )
+    elif criterion == "clear":
+        question = "does an open-loop schedule keep the COM, hip and body clear"
+    else:
+        question = "does an open-loop schedule keep the COM up"
     ax.set_title(
-        f"{saved.size} failures of {label} at T = {horizon:g} s: does an open-loop schedule keep "
-        f"the COM up (at dt {dt_confirm:g} s)?",
+        f"{saved.size} failures of {label} at T = {horizon:g} s under success '{criterion}': "
+        f"{question} (at dt {dt_confirm:g} s)?",
         fontsize="medium",
     )
     ax.legend(
@@ -436,6 +525,7 @@ def _strobe(
     model: ModelParams,
     path: Path,
     label: str,
+    controller: Controller | None = None,
 ) -> Path | None:
     """Replay one saved start as a strobe (Figure 2): the one the controller lost soonest
     among those saved with the body clear of the ground (any saved one if none is)."""
@@ -446,13 +536,25 @@ def _strobe(
 
     clear = [i for i in saved if results[i].min_body_height > 0.0]
     i = min(clear or saved, key=lambda j: (controller_t[j], j))
-    out = replay(x0[i], results[i].controls, settings=settings, model=model)
+    out = replay(x0[i], results[i].controls, settings=settings, model=model, controller=controller)
     assert out.trajectory is not None and out.times is not None
     r = results[i]
+    crit = settings.success_criterion
+    kept = {
+        "com": "COM up",
+        "clear": "COM, hip and body clear",
+        "upright": f"clear and upright over the last {SuccessParams().window:g} s",
+    }[crit]
+    what = (
+        f"{settings.open_loop:g} s of open loop, then {label},"
+        if settings.upright
+        else "open-loop schedule"
+    )
     title = (
-        f"open-loop schedule from φ = {body[i]:.2f} rad, φ − θ = {hip[i]:.2f} rad "
-        f"({label} fell at {controller_t[i]:.2f} s):\nCOM up for {settings.horizon:g} s; at T "
-        f"ẋ_com = {r.end_com_velocity[0]:+.1f} m/s, φ = {r.end_body_angle:+.2f} rad"
+        f"{what} from φ = {body[i]:.2f} rad, φ − θ = {hip[i]:.2f} rad "
+        f"({label} failed '{crit}' at {controller_t[i]:.2f} s):\n{kept} for "
+        f"{settings.horizon:g} s; at T ẋ_com = {r.end_com_velocity[0]:+.1f} m/s, "
+        f"φ = {r.end_body_angle:+.2f} rad"
     )
     fig = plot_strobe(out.times, out.trajectory[0], model, interval=0.25, title=title)
     return save_figure(fig, path)
@@ -467,6 +569,14 @@ def run(args: argparse.Namespace) -> int:
     nc = named_controller(args.controller, args.weights)
     if args.evaluation is not None and args.pool is not None:
         raise CLIError("--pool", args.pool, "give either --evaluation DIR or --pool N, not both")
+    period = float(getattr(nc.controller, "control_period", 0.0))
+    if settings.upright and period > 0.0:
+        n = settings.open_loop / period
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise CLIError(
+                "--open-loop", args.open_loop,
+                f"must be a whole number of {nc.label}'s control periods ({period:g} s)",
+            )  # fmt: skip
     out = Path(args.out) if args.out else Path("out") / f"ceiling_{nc.label.replace(':', '_')}"
     check_output_dir("--out", out)
     # One run at a time in an output directory: a second gets an error, not mixed progress.
@@ -482,7 +592,7 @@ def _study(
     out: Path,
 ) -> int:
     if args.evaluation is not None:
-        pool = _from_evaluation(args.evaluation, nc, model, settings.horizon)
+        pool = _from_evaluation(args.evaluation, nc, model, settings.horizon, args.success)
     else:
         pool = _frozen_pool(args.pool, model)
         _evaluate_pool(pool, nc, model, settings.horizon, args, out)
@@ -511,6 +621,7 @@ def _study(
         "pool_states_sha256": states_sha256(pool.states),
         "evaluation_dt": pool.source.get("evaluation_dt", EVALUATION_DT),
         "warm_start": settings.warm_start,
+        "success_criterion": settings.success_criterion,
     }
     key = _fingerprint({**config, "index": index})
     progress_path = out / PROGRESS_FILE
@@ -596,11 +707,14 @@ def _study(
         np.array([r.saved for r in found]), np.array([r.saved_search for r in found]),
         np.array([r.min_body_height > 0.0 for r in found]), label=nc.label,
         horizon=settings.horizon, dt_search=settings.dt_search, dt_confirm=settings.dt_confirm,
+        criterion=settings.success_criterion,
+        open_loop=settings.open_loop if settings.upright else None,
     )  # fmt: skip
     pictures = [save_figure(fig, out / PNG_FILE)]
     strobe = _strobe(
-        found, x0, controller_t, body, hip, settings, model, out / STROBE_FILE, nc.label
-    )
+        found, x0, controller_t, body, hip, settings, model, out / STROBE_FILE, nc.label,
+        nc.controller,
+    )  # fmt: skip
     if strobe is not None:
         pictures.append(strobe)
 
