@@ -326,3 +326,136 @@ def test_cli_evaluation_must_match_the_controller(
     assert all(not evaluated["success"][0][i] for i in studied)
     for s in doc["starts"]:
         assert s["controller_t_fall"] == evaluated["t_fall"][s["index"]]
+
+
+# ------------------------------------------------------------------ --success clear, upright
+
+
+def _clear_loop(
+    x0: np.ndarray, schedule: np.ndarray, segment: float, dt: float
+) -> np.ndarray | None:
+    """The state after a hold schedule (K, 2), or None if ``clear`` fails on the way: a plain
+    loop of one-state runs stopped at the first ``clear`` violation (metric.md §2)."""
+    x = np.array(x0, dtype=np.float64)
+    for u in schedule:
+        r = simulate(x, HeldControls(u[None, :]), dt=dt, horizon=segment, stop_on="clear")
+        if r.fell:
+            return None
+        x = r.final_state
+    return x
+
+
+def test_clear_success_keeps_the_com_the_hip_and_the_far_end_up() -> None:
+    s = FAST.replace(success_criterion="clear")
+    r = search_start(drop_states(0.5, 0.3), seed=0, settings=s, controller=RaibertController())
+    assert r.saved and r.t_fall == s.horizon and r.min_body_height > 0.0
+    for dt in (s.dt_confirm, s.dt_search):
+        assert _clear_loop(drop_states(0.5, 0.3), r.controls, s.segment, dt) is not None
+
+
+#: Raibert's controller from this small-angle drop hops away faster than 1 m/s in the last
+#: second of 5 s; 0.2 s of open loop (one hold, the first flight) before it takes over is enough.
+UPRIGHT_START = (0.2, 0.1)
+UPRIGHT = CeilingSettings(
+    success_criterion="upright", open_loop=0.2, open_loop_knots=1, popsize=8, max_evaluations=200
+)
+
+
+def test_upright_search_saves_a_start_raibert_loses() -> None:
+    x0 = drop_states(*UPRIGHT_START)
+    raibert = RaibertController()
+    own = simulate(x0, raibert, dt=1e-4, horizon=5.0, stop_on="clear")
+    assert own.success("clear") and not own.success("upright")
+    r = search_start(x0, seed=0, settings=UPRIGHT, controller=raibert)
+    assert r.saved and r.saved_search and r.t_fall == 5.0
+    assert r.controls.shape == (1, 2)
+    # The schedule by hand: the hold over [0, 0.2 s], then Raibert's controller from the
+    # handover state for 4.8 s, at the reference step.
+    x = _clear_loop(x0, r.controls, 0.2, 1e-4)
+    assert x is not None
+    tail = simulate(x, raibert, dt=1e-4, horizon=4.8, upright_horizons=(4.8,), stop_on="clear")
+    assert tail.success("upright")
+    assert abs(r.end_body_angle) <= 0.5 and abs(r.end_com_velocity[0]) <= 1.0
+    # The recorded replay covers the whole horizon and ends where the hand-made run does.
+    rec = replay(x0, r.controls, settings=UPRIGHT, controller=raibert)
+    assert rec.times is not None and rec.times[-1] == pytest.approx(5.0)
+    assert bool(rec.success[0])
+    np.testing.assert_array_equal(rec.final_state[0], tail.final_state)
+
+
+def test_upright_needs_a_controller_whose_period_divides_the_prefix() -> None:
+    x0 = drop_states(*UPRIGHT_START)
+    with pytest.raises(ValueError, match="controller that takes over"):
+        search_start(x0, seed=0, settings=UPRIGHT)
+    held = RaibertController(control_period=0.03)
+    with pytest.raises(ValueError, match="control periods"):
+        search_start(x0, seed=0, settings=UPRIGHT, controller=held)
+    with pytest.raises(ValueError, match="open_loop"):
+        CeilingSettings(success_criterion="upright", open_loop=4.5)
+    with pytest.raises(ValueError, match="body_clear"):
+        CeilingSettings(success_criterion="clear", body_clear=True)
+    with pytest.raises(ValueError, match="success_criterion"):
+        CeilingSettings(success_criterion="balanced")
+
+
+def test_cli_success_com_is_the_default(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(_cli(tmp_path / "a")) == 0
+    assert main(_cli(tmp_path / "b", "--success", "com")) == 0
+    capsys.readouterr()
+    a, b = read_npz(tmp_path / "a" / "ceiling.npz"), read_npz(tmp_path / "b" / "ceiling.npz")
+    for k in a:
+        if k not in ("wall_time", "config"):
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    doc = read_json(tmp_path / "b" / "ceiling.json")
+    assert doc["config"]["success_criterion"] == "com"
+    assert doc["summary"]["success_criterion"] == "com"
+
+
+def test_cli_upright(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "u"
+    argv = _cli(out, "--success", "upright", "--open-loop", "0.2", "--open-loop-knots", "1")
+    argv[argv.index("--n") + 1] = "1"
+    argv[argv.index("--evals-per-start") + 1] = "30"
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)["summary"]
+    assert summary["success_criterion"] == "upright" and summary["n"] == 1
+    doc = read_json(out / "ceiling.json")
+    assert doc["config"]["success_criterion"] == "upright"
+    assert doc["config"]["settings"]["open_loop"] == 0.2
+    assert (out / "ceiling.png").exists()
+    for s in doc["starts"]:
+        # A failure of Raibert's controller under upright, whatever it does under com.
+        x0 = drop_states(s["body_angle"], s["hip_angle"])
+        own = simulate(x0, RaibertController(), dt=1e-4, horizon=5.0, stop_on="clear")
+        assert not own.success("upright")
+        assert np.shape(s["controls"]) == (1, 2)
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--success", "clear", "--body-clear"], "--body-clear"),
+        (["--success", "upright", "--recovered"], "--recovered"),
+        (["--success", "upright", "--open-loop", "4.5"], "--open-loop"),
+        (["--success", "upright", "--open-loop", "0"], "--open-loop"),
+        (["--success", "upright", "--open-loop-knots", "0"], "--open-loop-knots"),
+        (["--success", "upright", "--open-loop", "0.2", "--open-loop-knots", "3"], "--dt-search"),
+        (["--horizon", "-1"], "--horizon"),
+        (
+            ["--controller", "learned", "--success", "upright", "--open-loop", "0.205",
+             "--open-loop-knots", "1"],
+            "--open-loop",
+        ),
+    ],
+)  # fmt: skip
+def test_cli_success_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], option: str
+) -> None:
+    test_cli_errors(tmp_path, capsys, args, option)
+
+
+def test_cli_unknown_success_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["ceiling", "--controller", "raibert", "--success", "balanced"])
+    assert exc.value.code == 2
+    assert "--success" in capsys.readouterr().err
