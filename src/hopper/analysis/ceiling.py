@@ -22,6 +22,17 @@ The schedule
     10 failures of the shipped controller, without warm start: a median of 212 rollouts with
     25 knots, 408 with 50 and 582 with 100, and 3x and 7x less wall time; all three saved all
     10 starts).
+The criterion (``CeilingSettings.success_criterion``, metric.md §2)
+    ``com`` (the default, above); ``clear``: every segment is simulated with
+    ``stop_on="clear"``, so a schedule counts only if the COM, the hip and the body's far end
+    stay above the ground on ``[0, T]``; ``upright``: open-loop control cannot hold a state
+    upright, so a candidate is a hold schedule over the first ``open_loop`` seconds
+    (``open_loop_knots`` segments) followed by the controller itself from the handover state
+    to T; it counts if ``clear`` holds on ``[0, T]`` and the body angle and COM speed stay
+    within the upright bounds throughout ``[T - 1 s, T]``.  Under ``upright`` a candidate's
+    score is the time ``clear`` held plus, once it held throughout, a bonus for the end: the
+    fraction of the last second before the first upright violation and a graded distance from
+    the bounds over that second.
 The search
     CMA-ES (Hansen & Ostermeier 2001) through :class:`hopper.optim.cmaes.CMAES` (pycma, silent,
     drawing only from the start's own generator), over the schedule in normalised units: ``x``
