@@ -57,8 +57,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hopper.analysis.ros import Evaluation, evaluate_controller, json_ready, states_sha256
+from hopper.analysis.ros import (
+    CRITERION_TEXT,
+    Evaluation,
+    evaluate_controller,
+    json_ready,
+    states_sha256,
+)
 from hopper.controllers import Controller, RaibertController
+from hopper.integrate import CRITERIA
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams, preset
 
@@ -245,6 +252,8 @@ class ReproduceSettings:
     seed : training seed (PPO's starts and network, or ``run.seed`` of ``hopper train``).
     n_eval : evaluation starts (the first ``n_eval`` of the frozen set); None: the budget's.
     workers : simulator threads and training workers (0: every core); changes no result.
+    success : criterion of the headline figures, maps and strobe (metric.md §2); every
+        table shows all three.
     """
 
     method: str = "ppo"
@@ -252,6 +261,7 @@ class ReproduceSettings:
     seed: int = 0
     n_eval: int | None = None
     workers: int = 0
+    success: str = "com"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -264,6 +274,8 @@ class ReproduceSettings:
             raise ValueError(f"n_eval={self.n_eval!r} must be a positive number of starts")
         if not (isinstance(self.workers, int) and self.workers >= 0):
             raise ValueError(f"workers={self.workers!r} must be 0 (every core) or a positive count")
+        if self.success not in CRITERIA:
+            raise ValueError(f"success={self.success!r}; allowed: {', '.join(CRITERIA)}")
 
     @property
     def plan(self) -> Budget:
@@ -376,7 +388,9 @@ class _Runner:
 # --------------------------------------------------------------------------- evaluation files
 
 
-_EVAL_META = ("controller", "model", "dt", "horizons", "states_sha256", "confidence", "threads")
+_EVAL_META = (
+    "controller", "model", "dt", "horizons", "states_sha256", "confidence", "threads", "criterion"
+)  # fmt: skip
 
 
 def save_evaluation(path: Path, ev: Evaluation) -> Path:
@@ -411,6 +425,10 @@ def load_evaluation(path: Path) -> Evaluation:
         confidence=float(meta["confidence"]),
         threads=int(meta["threads"]),
         wall_time=float(meta["wall_time"]),
+        criterion=str(meta.get("criterion", "com")),
+        t_clear=z["t_clear"] if "t_clear" in z else None,
+        t_upright=z["t_upright"] if "t_upright" in z else None,
+        revolutions=z["revolutions"] if "revolutions" in z else None,
     )
 
 
@@ -656,13 +674,14 @@ def _step_evaluate(ctx: _Context, nc: _Named, starts: _Starts) -> dict[str, Any]
         "horizons": list(plan.horizons),
         "dt": plan.eval_dt,
         "model": ctx.model.to_dict(),
+        "success": ctx.settings.success,
     }
 
     def fn() -> dict[str, Any]:
         ev = evaluate_controller(
             nc.controller, starts.states, model=ctx.model, dt=plan.eval_dt,
             horizons=plan.horizons, threads=ctx.settings.workers,
-            progress=ctx.runner.advance,
+            progress=ctx.runner.advance, criterion=ctx.settings.success,
         )  # fmt: skip
         save_evaluation(ctx.out / path, ev)
         return {"summary": ev.summary(), "wall_s": ev.wall_time}
@@ -689,12 +708,14 @@ def _step_dt_check(ctx: _Context, nc: _Named, starts: _Starts) -> dict[str, Any]
         "horizon": T,
         "dt": plan.eval_dt / 2,
         "model": ctx.model.to_dict(),
+        "success": ctx.settings.success,
     }
 
     def fn() -> dict[str, Any]:
         ev = evaluate_controller(
             nc.controller, starts.states[:m], model=ctx.model, dt=plan.eval_dt / 2,
             horizons=(T,), threads=ctx.settings.workers, progress=ctx.runner.advance,
+            criterion=ctx.settings.success,
         )  # fmt: skip
         save_evaluation(ctx.out / path, ev)
         return {"n": m, "horizon": T, "dt": plan.eval_dt / 2, "wall_s": ev.wall_time}
@@ -720,6 +741,7 @@ def _step_map(ctx: _Context, nc: _Named) -> dict[str, Any]:
         "dt": plan.map_dt,
         "horizon": plan.horizons[0],
         "model": ctx.model.to_dict(),
+        "success": ctx.settings.success,
     }
 
     def fn() -> dict[str, Any]:
@@ -727,6 +749,7 @@ def _step_map(ctx: _Context, nc: _Named) -> dict[str, Any]:
             nc.controller, grid=plan.map_grid, model=ctx.model, dt=plan.map_dt,
             horizon=plan.horizons[0], threads=ctx.settings.workers,
             progress=ctx.runner.advance, labels=(nc.label, None),
+            criterion=ctx.settings.success,
         )  # fmt: skip
         m.config["controller"] = {**m.config["controller"], **nc.description}
         m.save(ctx.out / "maps" / nc.label)
@@ -1072,7 +1095,14 @@ def _write_report(
     train_info: dict[str, Any],
 ) -> dict[str, Any]:
     from hopper.commands.evaluate import NamedController, StartSet, paired_dicts, write_evaluation
-    from hopper.commands.report import Block, _md, _write_text, metric_rows, paired_table
+    from hopper.commands.report import (
+        Block,
+        _md,
+        _write_text,
+        criteria_rows,
+        metric_rows,
+        paired_table,
+    )
 
     out, plan, s = ctx.out, ctx.plan, ctx.settings
     evals = {nc.label: load_evaluation(out / "evaluation" / f"{nc.label}.npz") for nc in named}
@@ -1148,8 +1178,9 @@ def _write_report(
             )
             + f"it is measured beside Raibert's "
             f"controller (paper §5.1) and the controller shipped with the package (`learned`) "
-            f"on {_starts_title(starts)}. Success at T: the whole-robot COM stays above the "
-            f"ground and the state stays finite on [0, T] (metric.md §2). RK4 at dt = "
+            f"on {_starts_title(starts)}. Success at T under `{s.success}`: "
+            f"{CRITERION_TEXT[s.success]} (metric.md §2); the second table gives all three "
+            "criteria. RK4 at dt = "
             f"{plan.eval_dt:g} s"
             + (
                 " (five times the reference step 1e-4 s, so that 10,000 starts to 20 s fit the "
@@ -1167,6 +1198,8 @@ def _write_report(
         (*r[:-1], f"{flips[lab]['flips']} of {flips[lab]['n']} ({_pct(flips[lab]['fraction'])})")
         for r, lab in zip(rows, LABELS, strict=True)
     ]
+    b.append(Block("table", header=header, rows=tuple(rows)))
+    header, rows = criteria_rows(pairs)
     b.append(Block("table", header=header, rows=tuple(rows)))
     trow = []
     for nc in named:

@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hopper.commands.common import CLIError, check_output_dir, output_lock
+from hopper.commands.common import CLIError, add_success_option, check_output_dir, output_lock
 
 DEFAULT_OUT = "out/reproduce"
 
@@ -87,6 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--workers", type=int, default=0,
         help="simulator threads and training workers (default 0: every core)",
     )  # fmt: skip
+    add_success_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=run)
 
@@ -114,6 +115,7 @@ def _settings(args: argparse.Namespace) -> Any:
         seed=args.seed,
         n_eval=args.n_eval,
         workers=args.workers,
+        success=args.success,
     )
 
 
