@@ -25,14 +25,28 @@ DEFAULT_OUT = "out/reproduce"
 
 
 class _StderrProgress:
-    """Steps as lines on stderr, with a tqdm bar for each step when stderr is a terminal."""
+    """Steps as lines on stderr, with a tqdm bar for each step when stderr is a terminal.
 
-    def __init__(self) -> None:
+    When stderr is not a terminal (``make run > log 2>&1``), a line saying how far the current
+    step is goes out at most every ``every`` seconds instead of the bar.
+    """
+
+    def __init__(self, every: float = 30.0) -> None:
         self.bars = sys.stderr.isatty()
         self._bar: Any = None
+        self.every = every
+        self._step = ""
+        self._total: int | None = None
+        self._done = 0
+        self._unit = ""
+        self._t0 = self._said = 0.0
 
     def begin(self, step: str, description: str, total: int | None, unit: str) -> None:
+        import time
+
         print(f"hopper reproduce: {description} ...", file=sys.stderr, flush=True)
+        self._step, self._total, self._done, self._unit = step, total, 0, unit
+        self._t0 = self._said = time.monotonic()
         if self.bars and total:
             from tqdm import tqdm
 
@@ -42,8 +56,23 @@ class _StderrProgress:
             )  # fmt: skip
 
     def advance(self, n: int) -> None:
+        import time
+
+        self._done += n
         if self._bar is not None:
             self._bar.update(n)
+            return
+        now = time.monotonic()
+        if now - self._said >= self.every:
+            self._said = now
+            of = f" of {self._total:,}" if self._total else ""
+            pct = f" ({100 * self._done / self._total:.0f}%)" if self._total else ""
+            print(
+                f"hopper reproduce: {self._step}: {self._done:,}{of} {self._unit}s{pct}, "
+                f"{now - self._t0:.0f} s",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def end(self, step: str, *, skipped: bool, seconds: float) -> None:
         if self._bar is not None:
