@@ -505,7 +505,7 @@ def plot_ceiling(
     else:
         question = "does an open-loop schedule keep the COM up"
     ax.set_title(
-        f"{saved.size} failures of {label} at T = {horizon:g} s under success '{criterion}': "
+        f"{saved.size} failures of {label} at T = {horizon:g} s under success '{criterion}':\n"
         f"{question} (at dt {dt_confirm:g} s)?",
         fontsize="medium",
     )
