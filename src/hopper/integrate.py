@@ -39,7 +39,13 @@ CAUSE_COM_BELOW_GROUND = 1
 CAUSE_NONFINITE = 2
 #: The trajectory was stopped at the first violation of ``clear`` (``stop_on="clear"``).
 CAUSE_BODY_BELOW_GROUND = 3
-CAUSE_NAMES = ("none", "com_below_ground", "nonfinite", "body_below_ground")
+#: The adaptive integrator hit its cap on steps per trajectory (``AdaptiveSettings.max_steps``).
+CAUSE_MAX_STEPS = 4
+#: The adaptive integrator's error control asked for a step below ``AdaptiveSettings.min_step``.
+CAUSE_MIN_STEP = 5
+CAUSE_NAMES = (
+    "none", "com_below_ground", "nonfinite", "body_below_ground", "max_steps", "min_step",
+)  # fmt: skip
 
 #: The success criteria of metric.md §2, weakest first.
 CRITERIA = ("com", "clear", "upright")
@@ -115,9 +121,13 @@ class SimulationResult:
     final_mode : (B,) controller mode at the end.
     trajectory : (B, K, 12) states every ``record_every`` steps, NaN after the end, or None.
     times : (K,) times of the recorded samples [s], or None.
-    dt, horizon : step and horizon [s].
+    dt, horizon : step and horizon [s] (``adaptive``: ``dt`` is the grid of the horizon, the
+        windows and the recording, not a step).
     stop_on : what ended runs early (``"com"``: the COM's fall; ``"clear"``: the first
         ``clear`` violation, after which ``t_fall`` and ``fell`` describe that violation).
+    integrator : ``"rk4"`` (fixed step ``dt``) or ``"adaptive"`` (:mod:`hopper.adaptive`).
+    steps, evaluations : (B,) accepted steps and vector-field evaluations per trajectory
+        (``adaptive`` only, else None).
     """
 
     t_fall: np.ndarray
@@ -136,6 +146,9 @@ class SimulationResult:
     upright_horizons: np.ndarray
     t_upright: np.ndarray
     stop_on: str = "com"
+    integrator: str = "rk4"
+    steps: np.ndarray | None = None
+    evaluations: np.ndarray | None = None
 
     def failure_time(self, criterion: str, horizon: float | None = None) -> np.ndarray:
         """First violation [s] of ``criterion`` on ``[0, horizon]`` per trajectory (``inf``: none).
@@ -444,6 +457,11 @@ def simulate(
     upright_horizons: Sequence[float] | None = None,
     success: SuccessParams | None = None,
     stop_on: str = "com",
+    integrator: str = "rk4",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
+    adaptive: Any = None,
 ) -> SimulationResult:
     """Simulate a batch of starts under one controller (or one population of networks).
 
@@ -467,6 +485,13 @@ def simulate(
     stop_on : ``"com"`` ends a run when the COM reaches the ground (the paper's fall);
         ``"clear"`` ends it at the first violation of ``clear`` (cause
         ``CAUSE_BODY_BELOW_GROUND``), for learning and measuring under the stricter criteria.
+    integrator : ``"rk4"`` (default): fixed-step RK4 at ``dt``; ``"adaptive"``: the
+        event-locating Dormand-Prince 5(4) of :mod:`hopper.adaptive`, error-controlled to
+        ``rtol`` / ``atol`` with steps at most ``max_step`` [s] (defaults and the other
+        settings in ``adaptive``, a :class:`hopper.adaptive.AdaptiveSettings`).  Under
+        ``adaptive``, ``dt`` is only the grid of the horizon, the windows and the recording
+        (``record_every`` samples the dense output every ``record_every * dt`` seconds), and a
+        sampled controller's period is used as is.
 
     Returns
     -------
@@ -517,6 +542,16 @@ def simulate(
         [max(0, math.ceil((T - success.window) / dt - 1e-9)) for T in hs], dtype=np.int64
     )
     n_rec = n_steps // record_every + 1 if record_every else 0
+    if integrator not in ("rk4", "adaptive"):
+        raise ValueError(f"integrator={integrator!r}; allowed: rk4, adaptive")
+    if integrator == "adaptive":
+        return _simulate_adaptive(
+            X0, controller, W, widx, model, reward, success, hs, stop_on, float(dt), n_steps,
+            int(record_every), n_rec, threads, period, single,
+            _adaptive_settings(adaptive, rtol, atol, max_step),
+        )  # fmt: skip
+    if rtol is not None or atol is not None or max_step is not None or adaptive is not None:
+        raise ValueError("rtol, atol, max_step and adaptive apply to integrator='adaptive' only")
     traj = np.full((B, n_rec, N_STATE), np.nan)
     t_fall = np.empty(B)
     cause = np.empty(B, dtype=np.int8)
@@ -581,6 +616,76 @@ def simulate(
     if single:
         return _squeeze(result)
     return result
+
+
+def _adaptive_settings(
+    settings: Any, rtol: float | None, atol: float | None, max_step: float | None
+) -> Any:
+    from hopper.adaptive import AdaptiveSettings
+
+    base = settings if settings is not None else AdaptiveSettings()
+    changes = {
+        k: float(v)
+        for k, v in (("rtol", rtol), ("atol", atol), ("max_step", max_step))
+        if v is not None
+    }
+    return dataclasses.replace(base, **changes) if changes else base
+
+
+def _simulate_adaptive(
+    X0: np.ndarray,
+    controller: Controller,
+    W: np.ndarray,
+    widx: np.ndarray,
+    model: ModelParams,
+    reward: RewardParams,
+    success: SuccessParams,
+    hs: tuple[float, ...],
+    stop_on: str,
+    dt: float,
+    n_steps: int,
+    record_every: int,
+    n_rec: int,
+    threads: int,
+    period: float,
+    single: bool,
+    settings: Any,
+) -> SimulationResult:
+    """The ``integrator="adaptive"`` branch of :func:`simulate` (same outputs)."""
+    from hopper.adaptive import run_adaptive
+
+    horizon_f = n_steps * dt
+    out = run_adaptive(
+        X0, controller, W, widx, model.to_array(), period=period, horizon=horizon_f,
+        reward=np.array([reward.gamma, reward.d_height, reward.d_hvel]),
+        watch=np.array([success.max_body_angle, success.max_com_speed]),
+        windows=[horizon_steps(T, dt) * dt for T in hs], window=success.window,
+        stop_clear=stop_on == "clear", record_dt=record_every * dt, n_rec=n_rec,
+        threads=threads, settings=settings,
+    )  # fmt: skip
+    t_fall = out["t_fall"]
+    result = SimulationResult(
+        t_fall=t_fall,
+        fell=out["fell"],
+        cause=out["cause"],
+        reward_plain=np.minimum(t_fall, horizon_f),
+        reward_shaped=out["shaped"],
+        min_body_height=out["clear"],
+        final_state=out["final_state"],
+        final_mode=out["final_mode"],
+        trajectory=out["trajectory"] if n_rec else None,
+        times=np.arange(n_rec) * (record_every * dt) if n_rec else None,
+        dt=float(dt),
+        horizon=horizon_f,
+        t_clear=out["t_clear"],
+        upright_horizons=np.asarray(hs, dtype=np.float64),
+        t_upright=out["t_upright"],
+        stop_on=stop_on,
+        integrator="adaptive",
+        steps=out["steps"],
+        evaluations=out["evaluations"],
+    )
+    return _squeeze(result) if single else result
 
 
 def _squeeze(res: SimulationResult) -> SimulationResult:
