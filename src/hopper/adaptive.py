@@ -778,6 +778,21 @@ def _adaptive_one(
         if changed:
             _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, k1)
             nfev += 1
+        # Terminal and observed events already past at the start (never expected: a located
+        # event ends its step): take them here rather than lose them.
+        if g0[EV_CLEAR] <= 0.0 and wu[1] != 0:
+            t_clear = t
+            if stop_clear:
+                t_fall = t
+                cause = _CAUSE_BODY
+                fell = True
+                break
+        if g0[EV_FALL] <= 0.0:
+            t_fall = t
+            cause = _CAUSE_COM
+            fell = True
+            t_clear = min(t_clear, t)
+            break
 
         h_try = min(h, max_step)
         landing = False
@@ -790,6 +805,7 @@ def _adaptive_one(
         rejected = False
         en = 0.0
         ended = False
+        forced = False
         quad = 0.0
         cl_samples = math.inf
         tol_s = 0.0
@@ -818,6 +834,7 @@ def _adaptive_one(
                 h_try = h
                 landing = False
                 target = -1
+                forced = False
                 rejected = True
                 if h_try < min_step:
                     cause = _CAUSE_MIN_STEP if finite else _CAUSE_NONFINITE
@@ -840,19 +857,25 @@ def _adaptive_one(
                 quad += _GAUSS_W[i] * rate
             _events_all(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g1)
             tol_s = ev_tol / h_try
+            if forced:
+                # The restep ends on the dense output's zero of the switch after too many
+                # attempts to land closer: take it there.
+                hit = target
+                break
             s_sw, e_sw = _first_crossing(
                 x, xn, h_try, Q, g0, g1, gs, 0, e_hard, tol_s, md, kind, held, hu, gains, w,
                 netspec, n_hidden, p, rw, wt, wu, xi, xc, band,
             )  # fmt: skip
             if e_sw >= 0:
-                if (1.0 - s_sw) * h_try <= 10.0 * ev_tol or n_re >= _MAX_RESTEPS:
+                if (1.0 - s_sw) * h_try <= 10.0 * ev_tol:
                     hit = e_sw
                     break
-                # Retake the step to end on the switch.
+                # Retake the step to end on the switch (never past it).
                 h_try = s_sw * h_try
                 landing = False
                 target = e_sw
                 n_re += 1
+                forced = n_re > _MAX_RESTEPS
                 continue
             if target >= 0 and n_re < _MAX_RESTEPS:
                 # Landed just short of the switch: secant on the step's end.
