@@ -84,6 +84,10 @@ def copy_actor(policy: Any, controller: MlpController) -> None:
     """
     import torch
 
+    if not isinstance(controller, MlpController):
+        raise ValueError(
+            f"{controller.name!r} is not an MLP controller; its actor cannot be copied"
+        )
     layers = controller.spec.unflatten(controller.weights[0])
     linears = _actor_linears(policy)
     shapes = [tuple(W.shape) for W, _ in layers]
