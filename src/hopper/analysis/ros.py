@@ -24,6 +24,7 @@ number, since the integrator treats every trajectory independently.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import time
@@ -149,6 +150,9 @@ class Evaluation:
     t_clear: np.ndarray | None = None
     t_upright: np.ndarray | None = None
     revolutions: np.ndarray | None = None
+    #: The integrator and its settings (``{"integrator": "rk4", "dt": ...}`` or the adaptive
+    #: tolerances), as recorded in the configuration of every output.
+    numerics: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.criterion not in CRITERIA:
@@ -209,7 +213,12 @@ class Evaluation:
         i = self.index(horizon)
         T = self.horizons[i]
         failed = ~self.success[i]
-        names = [c for c in CAUSE_NAMES if c not in ("none", "body_below_ground")]
+        # The adaptive integrator's own causes (a step cap or the minimum step) appear only for
+        # evaluations it ran.
+        skip = {"none", "body_below_ground"}
+        if (self.numerics or {}).get("integrator", "rk4") == "rk4":
+            skip |= {"max_steps", "min_step"}
+        names = [c for c in CAUSE_NAMES if c not in skip]
         if self.criterion == "com":
             return {
                 name: int(np.count_nonzero(failed & (self.cause == CAUSE_NAMES.index(name))))
@@ -328,6 +337,7 @@ class Evaluation:
                 "horizons": list(self.horizons),
                 "by_horizon": [self.summary(T) for T in self.horizons],
                 "dt": self.dt,
+                "numerics": self.numerics or {"integrator": "rk4", "dt": self.dt},
                 "dt_check": None
                 if self.success_half is None
                 else {
@@ -402,6 +412,7 @@ def _simulate_chunked(
     progress: ProgressCallback | None,
     simulator: Simulator,
     success: SuccessParams | None,
+    numerics: dict[str, Any] | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-start outcomes: ``t_fall, fell, cause, clear, t_clear, t_upright (n, H), phi_end``."""
     n = states.shape[0]
@@ -418,7 +429,7 @@ def _simulate_chunked(
         hi = min(n, lo + chunk_size)
         res = simulator(
             states[lo:hi], controller, model=model, dt=dt, horizon=horizon, threads=threads,
-            upright_horizons=horizons, success=success,
+            upright_horizons=horizons, success=success, **(numerics or {}),
         )  # fmt: skip
         out["t_fall"][lo:hi] = res.t_fall
         out["fell"][lo:hi] = res.fell
@@ -475,6 +486,10 @@ def evaluate_controller(
     simulator: Simulator | None = None,
     criterion: str = "com",
     success: SuccessParams | None = None,
+    integrator: str = "rk4",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
 ) -> Evaluation:
     """Simulate ``controller`` from every start and measure ROS@T (metric.md §2-§3).
 
@@ -497,11 +512,14 @@ def evaluate_controller(
     criterion : the success criterion of ``success`` and of the headline figures
         (``com``, ``clear``, ``upright``; metric.md §2); all three are measured.
     success : thresholds of ``upright`` (default :class:`hopper.integrate.SuccessParams`).
+    integrator, rtol, atol, max_step : as :func:`hopper.integrate.simulate` (``adaptive``:
+        ``dt`` is then only the grid of the horizons; ``dt_check`` halves the tolerances).
 
     Returns
     -------
     :class:`Evaluation`.
     """
+    numerics, extra = numerics_config(integrator, dt, rtol, atol, max_step)
     if criterion not in CRITERIA:
         raise ValueError(f"criterion={criterion!r}; allowed: {', '.join(CRITERIA)}")
     model = model if model is not None else ModelParams()
@@ -522,7 +540,7 @@ def evaluate_controller(
     start = time.perf_counter()
     run = _simulate_chunked(
         X, controller, model=model, dt=dt, horizon=t_max, horizons=hs, threads=threads,
-        chunk_size=chunk_size, progress=progress, simulator=sim, success=success,
+        chunk_size=chunk_size, progress=progress, simulator=sim, success=success, numerics=extra,
     )  # fmt: skip
     t_fall, fell, cause, clear = run["t_fall"], run["fell"], run["cause"], run["clear"]
     com_success = _success(t_fall, fell, hs, dt)
@@ -533,14 +551,20 @@ def evaluate_controller(
         # before T?  Simulate those again to T.
         redo = np.flatnonzero(com_success[i] & ~(clear > 0.0))
         if redo.size and horizon_steps(T, dt) < horizon_steps(t_max, dt):
-            res = sim(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads)
+            res = sim(X[redo], controller, model=model, dt=dt, horizon=T, threads=threads, **extra)
             body_clear[i, redo] = ~res.fell & (res.min_body_height > 0.0)
 
     t_half = fell_half = success_half = None
     if dt_check:
+        half_extra = dict(extra)
+        if extra:
+            # The adaptive check: the error tolerances a factor 2^5 tighter (one halving of a
+            # fifth-order step).
+            half_extra.update(rtol=numerics["rtol"] / 32, atol=numerics["atol"] / 32)
         half = _simulate_chunked(
-            X, controller, model=model, dt=dt / 2, horizon=t_max, horizons=hs, threads=threads,
-            chunk_size=chunk_size, progress=progress, simulator=sim, success=success,
+            X, controller, model=model, dt=dt if extra else dt / 2, horizon=t_max, horizons=hs,
+            threads=threads, chunk_size=chunk_size, progress=progress, simulator=sim,
+            success=success, numerics=half_extra,
         )  # fmt: skip
         t_half, fell_half = half["t_fall"], half["fell"]
         success_half = _criterion_success(criterion, half, hs, dt / 2)
@@ -568,7 +592,35 @@ def evaluate_controller(
         t_clear=run["t_clear"],
         t_upright=np.ascontiguousarray(run["t_upright"].T),
         revolutions=(run["phi_end"] - X[:, 3]) / (2.0 * math.pi),
+        numerics=numerics,
     )
+
+
+def numerics_config(
+    integrator: str, dt: float, rtol: float | None, atol: float | None, max_step: float | None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The integrator's settings to record, and the keywords that ask ``simulate`` for them.
+
+    ``rk4`` records ``dt`` and passes nothing (the default path); ``adaptive`` records every
+    setting of :class:`hopper.adaptive.AdaptiveSettings` and the output grid ``dt``.
+    """
+    if integrator == "rk4":
+        if rtol is not None or atol is not None or max_step is not None:
+            raise ValueError("rtol, atol and max_step apply to integrator='adaptive' only")
+        return {"integrator": "rk4", "dt": float(dt)}, {}
+    if integrator != "adaptive":
+        raise ValueError(f"integrator={integrator!r}; allowed: rk4, adaptive")
+    from hopper.adaptive import AdaptiveSettings
+
+    base = AdaptiveSettings()
+    settings = dataclasses.replace(
+        base,
+        rtol=base.rtol if rtol is None else float(rtol),
+        atol=base.atol if atol is None else float(atol),
+        max_step=base.max_step if max_step is None else float(max_step),
+    )
+    record = {"integrator": "adaptive", "grid_dt": float(dt), **settings.to_dict()}
+    return record, {"integrator": "adaptive", "adaptive": settings}
 
 
 def compare_evaluations(a: Evaluation, b: Evaluation, horizon: float | None = None) -> PairedTable:

@@ -223,8 +223,10 @@ def parse_horizons(text: str | None, option: str = "--horizons") -> tuple[float,
 def add_numerics_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--dt", type=float, default=DEFAULT_DT,
-        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference)",
+        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference); with "
+        "--integrator adaptive only the grid of the horizons and of recorded samples",
     )  # fmt: skip
+    add_integrator_options(p)
     p.add_argument(
         "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
     )
@@ -241,6 +243,28 @@ def add_numerics_options(p: argparse.ArgumentParser) -> None:
         metavar="tcp://HOST:PORT",
         help="Dask scheduler for --backend dask (default: start a local cluster)",
     )
+
+
+def add_integrator_options(p: argparse.ArgumentParser) -> None:
+    """``--integrator``, ``--rtol``, ``--atol``, ``--max-step`` (read by
+    :func:`integrator_options`)."""
+    p.add_argument(
+        "--integrator", choices=("rk4", "adaptive"), default="rk4",
+        help="rk4 (default): fixed step --dt; adaptive: error-controlled Dormand-Prince 5(4) "
+        "that stops exactly at every contact and switch (--rtol, --atol, --max-step)",
+    )  # fmt: skip
+    p.add_argument(
+        "--rtol", type=float, default=None,
+        help="adaptive: relative error tolerance (default 1e-7)",
+    )  # fmt: skip
+    p.add_argument(
+        "--atol", type=float, default=None,
+        help="adaptive: absolute error tolerance, state units (default 1e-9)",
+    )  # fmt: skip
+    p.add_argument(
+        "--max-step", type=float, default=None,
+        help="adaptive: largest step [s] (default 0.05)",
+    )  # fmt: skip
 
 
 @contextmanager
@@ -265,10 +289,25 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
         yield backend.simulate
 
 
+def integrator_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``integrator``, ``rtol``, ``atol``, ``max_step`` keywords the options ask for."""
+    integrator = getattr(args, "integrator", "rk4")
+    out: dict[str, Any] = {"integrator": integrator}
+    for opt, name in (("--rtol", "rtol"), ("--atol", "atol"), ("--max-step", "max_step")):
+        v = getattr(args, name, None)
+        if v is None:
+            continue
+        if integrator != "adaptive":
+            raise CLIError(opt, v, "applies to --integrator adaptive only")
+        out[name] = positive_float(opt, v)
+    return out
+
+
 def check_numerics(
     args: argparse.Namespace, horizons: tuple[float, ...], *, horizon_option: str = "--horizon"
 ) -> None:
     positive_float("--dt", args.dt)
+    integrator_options(args)
     if args.threads < 0:
         raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
     for T in horizons:
@@ -428,7 +467,10 @@ def write_evaluation(
         "command": "evaluate",
         "controllers": [nc.describe() for nc, _ in evaluations],
         "model": first.model,
-        "integrator": "RK4, fixed step",
+        "integrator": "RK4, fixed step"
+        if first.numerics is None or first.numerics.get("integrator") == "rk4"
+        else "Dormand-Prince 5(4), error-controlled, events located",
+        "numerics": first.numerics or {"integrator": "rk4", "dt": first.dt},
         "dt": first.dt,
         "horizons": list(first.horizons),
         "success_criterion": first.criterion,
@@ -470,7 +512,7 @@ def run(args: argparse.Namespace) -> int:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=args.dt_check,
-                simulator=simulator, criterion=args.success,
+                simulator=simulator, criterion=args.success, **integrator_options(args),
             )  # fmt: skip
             evaluations.append((nc, ev))
 
@@ -505,7 +547,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(to_json(json_ready(summary), indent=None))
         return 0
-    print(f"hopper evaluate: {starts.title}; dt {args.dt:g} s; preset {args.preset}")
+    numerics = (
+        f"dt {args.dt:g} s"
+        if args.integrator == "rk4"
+        else "adaptive, rtol {rtol:g}, atol {atol:g}".format(**ev_a.to_dict()["numerics"])
+    )
+    print(f"hopper evaluate: {starts.title}; {numerics}; preset {args.preset}")
     for nc, ev in evaluations:
         print("\n".join(format_evaluation(nc.label, ev)))
     if paired is not None and b is not None:

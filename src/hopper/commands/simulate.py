@@ -32,6 +32,7 @@ from hopper.commands.common import (
     resolve_controller,
     warn,
 )
+from hopper.commands.evaluate import add_integrator_options, integrator_options
 from hopper.controllers import Controller
 from hopper.initial_conditions import BODY_ANGLE_RANGE, HIP_ANGLE_RANGE, drop_states
 from hopper.integrate import (
@@ -74,6 +75,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--dt", type=float, default=1e-4, help="RK4 step [s]; T must be a multiple (default: 1e-4)"
     )
+    add_integrator_options(p)
     add_model_options(p)
     p.add_argument(
         "--interval", type=float, default=0.1,
@@ -103,6 +105,8 @@ class RunOptions:
     animate: Path | None
     fps: int
     speed: float
+    #: ``integrator``, ``rtol``, ``atol``, ``max_step`` for :func:`hopper.integrate.simulate`.
+    integrator: tuple[tuple[str, Any], ...] = (("integrator", "rk4"),)
 
 
 def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Controller]:
@@ -181,6 +185,7 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
         animate=animate,
         fps=fps,
         speed=speed,
+        integrator=tuple(integrator_options(args).items()),
     )
     return options, model, controller
 
@@ -229,10 +234,22 @@ class Run:
             "body_angle": o.body_angle,
             "hip_angle": o.hip_angle,
             "dt": o.dt,
+            "integrator": dict(o.integrator).get("integrator", "rk4"),
             "horizon": float(r.horizon),
             "preset": o.preset,
             "record_every": self.record_every,
         }
+
+    def numerics(self) -> dict[str, Any]:
+        """The integrator and its settings."""
+        kw = dict(self.options.integrator)
+        if kw.get("integrator", "rk4") == "rk4":
+            return {"integrator": "rk4", "dt": self.options.dt}
+        from hopper.analysis.ros import numerics_config
+
+        return numerics_config(
+            "adaptive", self.options.dt, kw.get("rtol"), kw.get("atol"), kw.get("max_step")
+        )[0]
 
     def config(self) -> dict[str, Any]:
         """The resolved configuration: enough to rerun exactly, with provenance."""
@@ -248,6 +265,7 @@ class Run:
             "preset": self.options.preset,
             "model": self.model.to_dict(),
             "dt": self.options.dt,
+            "numerics": self.numerics(),
             "horizon": float(self.result.horizon),
             "record_every": self.record_every,
             "start": {
@@ -293,7 +311,17 @@ class Run:
 
 #: Summary keys that are settings rather than results (kept out of ``config["result"]``).
 _SETTINGS = frozenset(
-    {"controller", "weights", "body_angle", "hip_angle", "dt", "horizon", "preset", "record_every"}
+    {
+        "controller",
+        "weights",
+        "body_angle",
+        "hip_angle",
+        "dt",
+        "integrator",
+        "horizon",
+        "preset",
+        "record_every",
+    }
 )
 
 
@@ -311,6 +339,7 @@ def run_from_args(args: argparse.Namespace) -> Run:
         horizon=options.horizon,
         reward=reward,
         record_every=every,
+        **dict(options.integrator),
     )
     return Run(options, model, controller, reward, x0, every, result)
 
