@@ -30,7 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.ros import ProgressCallback, Simulator, evaluate_controller, json_ready
+from hopper.analysis.ros import (
+    ProgressCallback,
+    Simulator,
+    evaluate_controller,
+    json_ready,
+    numerics_config,
+)
 from hopper.controllers import Controller
 from hopper.initial_conditions import (
     BODY_ANGLE_RANGE,
@@ -248,6 +254,7 @@ def _one_map(
     progress: ProgressCallback | None,
     simulator: Simulator | None = None,
     criterion: str = "com",
+    numerics: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     # Rows follow phi and columns follow phi - theta, so arrays index as [i_body, j_hip].
     states = drop_states(phi[:, None], alpha[None, :], model).reshape(-1, 12)
@@ -261,6 +268,7 @@ def _one_map(
         progress=progress,
         simulator=simulator,
         criterion=criterion,
+        **(numerics or {}),
     )
     shape = (phi.size, alpha.size)
     t_fail = np.minimum(ev.failure_time(criterion), ev.horizon)
@@ -281,6 +289,10 @@ def compute_map(
     labels: tuple[str | None, str | None] = (None, None),
     simulator: Simulator | None = None,
     criterion: str = "com",
+    integrator: str = "rk4",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_step: float | None = None,
 ) -> MapData:
     """Simulate every cell centre of the grid under ``controller`` (and ``compare``).
 
@@ -298,6 +310,7 @@ def compute_map(
         backend's ``simulate`` gives the same bits).
     criterion : success criterion of ``success`` and ``t_fall`` (metric.md §2); A's success
         under all three is kept in ``criteria_success``.
+    integrator, rtol, atol, max_step : as :func:`hopper.integrate.simulate`.
 
     Returns
     -------
@@ -314,7 +327,13 @@ def compute_map(
         "progress": progress,
         "simulator": simulator,
         "criterion": criterion,
-    }
+        "numerics": {
+            k: v
+            for k, v in (("integrator", integrator), ("rtol", rtol), ("atol", atol),
+                         ("max_step", max_step))
+            if v is not None
+        },
+    }  # fmt: skip
     s_a, t_a, c_a, by_a = _one_map(controller, phi, alpha, **opts)  # type: ignore[arg-type]
     s_b = t_b = c_b = None
     if compare is not None:
@@ -331,6 +350,7 @@ def compute_map(
         "compare": None if compare is None else _desc(compare, labels[1]),
         "model": model.to_dict(),
         "dt": float(dt),
+        "numerics": numerics_config(integrator, dt, rtol, atol, max_step)[0],
         "horizon": float(horizon),
         "criterion": criterion,
         "fraction_by_criterion": {c: float(np.mean(v)) for c, v in by_a.items()},

@@ -29,6 +29,7 @@ from hopper.commands.evaluate import (
     add_numerics_options,
     check_numerics,
     controller_from_spec,
+    integrator_options,
     named_controller,
     progress_bar,
     simulation_backend,
@@ -89,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
             a.controller, grid=grid, model=model, dt=args.dt, horizon=horizon,
             compare=None if b is None else b.controller, threads=args.threads,
             progress=progress, labels=(a.label, None if b is None else b.label),
-            simulator=simulator, criterion=args.success,
+            simulator=simulator, criterion=args.success, **integrator_options(args),
         )  # fmt: skip
     data.config["controller"] = {**data.config["controller"], **a.describe()}
     if b is not None:

@@ -46,6 +46,7 @@ from hopper.commands.evaluate import (
     add_start_options,
     check_numerics,
     controller_from_spec,
+    integrator_options,
     paired_dicts,
     parse_horizons,
     progress_bar,
@@ -348,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
                 threads=args.threads, progress=progress, dt_check=dt_check,
-                simulator=simulator, criterion=args.success,
+                simulator=simulator, criterion=args.success, **integrator_options(args),
             )  # fmt: skip
             evaluations.append((nc, ev))
         if not args.no_map:
@@ -356,7 +357,7 @@ def run(args: argparse.Namespace) -> int:
                 m = compute_map(
                     nc.controller, grid=grid, model=model, dt=args.dt, horizon=horizons[0],
                     threads=args.threads, progress=progress, labels=(nc.label, None),
-                    simulator=simulator, criterion=args.success,
+                    simulator=simulator, criterion=args.success, **integrator_options(args),
                 )  # fmt: skip
                 m.config["controller"] = {**m.config["controller"], **nc.describe()}
                 m.save(data_dir / f"map_{_slug(nc.label)}")
