@@ -24,6 +24,13 @@ step smears each switch into a first-order error; here every switch is an *event
   Gauss-Legendre quadrature (order 6, beyond the dense output's 4), at the same interior points
   where the events are checked.
 
+Sliding and chattering: a switch needs its function to pass a dead band of ten times the error
+tolerance (so that numerical noise about a surface the motion rests on, such as the leg on its
+stop in flight, is no switch), and a switch that reverses within 1e-7 s (a sliding mode, e.g.
+the autonomous Raibert phase on ``r_dot = 0`` while the hip torque jumps between phases, or a
+foot chattering on the ground) is held for ``dwell`` seconds (default 1e-4 s, the RK4 step)
+before it may switch back, so such stretches cost steps at that rate instead of hanging.
+
 Error control: Hairer's RMS norm with weights ``atol + rtol max(|x|, |x_new|)`` over the 12
 states, step factor ``0.9 err^(-1/5)`` in ``[0.2, 5]`` (no growth right after a rejection),
 steps at most ``max_step``.  A trajectory that needs a step below ``min_step`` ends with cause
@@ -150,6 +157,8 @@ _SAMPLES = np.array([0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 
 _GAUSS_W = np.array([5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0])
 _MAX_RESTEPS = 8
 _CHATTER = 1e-7
+#: Only a foot this close to the ground [m] is searched for a grazing contact within a step.
+_GRAZE_HEIGHT = 0.05
 DEAD_BAND = 10.0
 
 
@@ -610,6 +619,29 @@ def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, w
 
 
 @njit(cache=True)
+def _may_cross(g0, gs, g1, band, e_lo, e_hi):  # type: ignore[no-untyped-def]
+    """Whether any event ``e_lo <= e < e_hi`` leaves its side between two samples of the step
+    (the test :func:`_first_crossing` makes before locating anything)."""
+    n_s = gs.shape[0]
+    for e in range(e_lo, e_hi):
+        g_prev = g0[e]
+        for i in range(n_s + 1):
+            g_i = gs[i, e] if i < n_s else g1[e]
+            if g_prev > -band[e] and not g_i > -band[e]:
+                return True
+            g_prev = g_i
+    return False
+
+
+@njit(cache=True)
+def _lowest(g0, gs, g1, e):  # type: ignore[no-untyped-def]
+    v = min(g0[e], g1[e])
+    for i in range(gs.shape[0]):
+        v = min(v, gs[i, e])
+    return v
+
+
+@njit(cache=True)
 def _upright_at(t, x, p, rw, wt, win_lo, win_hi, t_upright):  # type: ignore[no-untyped-def]
     """Record ``t`` in every watched window holding ``t`` if ``x`` is outside the bounds."""
     _, _, _, _, phi_w, vx = _observe(x, p, rw[0], rw[1], rw[2])
@@ -862,10 +894,17 @@ def _adaptive_one(
                 # attempts to land closer: take it there.
                 hit = target
                 break
-            s_sw, e_sw = _first_crossing(
-                x, xn, h_try, Q, g0, g1, gs, 0, e_hard, tol_s, md, kind, held, hu, gains, w,
-                netspec, n_hidden, p, rw, wt, wu, xi, xc, band,
-            )  # fmt: skip
+            s_sw = 2.0
+            e_sw = -1
+            if _may_cross(g0, gs, g1, band, 0, e_hard) or (
+                md[MD_CONTACT] == 0
+                and (x[6] < 0.0 or xn[6] < 0.0)
+                and _lowest(g0, gs, g1, EV_GROUND) < _GRAZE_HEIGHT
+            ):
+                s_sw, e_sw = _first_crossing(
+                    x, xn, h_try, Q, g0, g1, gs, 0, e_hard, tol_s, md, kind, held, hu, gains, w,
+                    netspec, n_hidden, p, rw, wt, wu, xi, xc, band,
+                )  # fmt: skip
             if e_sw >= 0:
                 if (1.0 - s_sw) * h_try <= 10.0 * ev_tol:
                     hit = e_sw
@@ -906,6 +945,8 @@ def _adaptive_one(
         # Observed (not switching) events inside the accepted step.
         for e in range(e_hard, N_EV):
             if (e == EV_CLEAR and wu[1] == 0) or (e == EV_UPRIGHT and wu[0] == 0):
+                continue
+            if not _may_cross(g0, gs, g1, band, e, e + 1):
                 continue
             s_o, e_o = _first_crossing(
                 x, xn, h_try, Q, g0, g1, gs, e, e + 1, tol_s, md, kind, held, hu, gains, w,
