@@ -73,3 +73,11 @@ def test_bad_ppo_setting_on_the_command_line_exits_2(tmp_path: Path, capsys) -> 
     assert main([*args, "--set", "ppo.terminate_on=body"]) == 2
     assert "terminate_on" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_the_shipped_ppo_configuration_is_valid() -> None:
+    from hopper.config import read_toml
+
+    cfg = ppo_config_from_dict(read_toml(Path(SMOKE).with_name("ppo.toml")))
+    assert cfg.ppo.terminate_on == "clear" and cfg.ppo.warm_start == "raibert"
+    assert cfg.eval.success == "upright" and cfg.eval.n == 10000

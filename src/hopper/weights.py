@@ -156,10 +156,17 @@ def save_controller(
 
 #: Controllers shipped with the package, by command-line name: weight files under
 #: ``hopper/data`` (each with its ``.json`` sidecar holding the training configuration and
-#: scores).  ``learned`` is the best controller found (see ``docs/results/``);
+#: scores).  ``learned`` is the best controller found under the ``upright`` criterion
+#: (metric.md §2; see ``docs/results/``); ``learned-com`` is the PPO policy that was shipped as
+#: ``learned`` before the criteria existed: it keeps the COM up from most drops by spinning its
+#: body around the hip, and almost never ends upright (``docs/results/ppo_h20_seed0/``);
 #: ``paper-learned`` is the 9-25-2 network of the paper's recipe (``configs/paper.toml``, seed
-#: 0; ROS@5s 0.4724 on the frozen set, ``docs/results/paper_seed0/``).
-SHIPPED_WEIGHTS: dict[str, str] = {"learned": "learned.npz", "paper-learned": "paper_learned.npz"}
+#: 0, ``docs/results/paper_seed0/``).
+SHIPPED_WEIGHTS: dict[str, str] = {
+    "learned": "learned.npz",
+    "learned-com": "learned_com.npz",
+    "paper-learned": "paper_learned.npz",
+}
 
 
 def shipped_weights_path(name: str) -> Path:
