@@ -38,7 +38,11 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"ship_learned.py: error: {exc}") from None
     evaluations = [json.loads(e.read_text()) for e in args.evaluation]
     extra = {k: v for k, v in meta.items() if k not in ("format", "network", "model", "provenance")}
-    extra["shipped_from"] = str(args.weights)
+    # The file's name only: a path of the machine it was made on means nothing elsewhere.
+    extra["shipped_from"] = args.weights.name
+    if args.training is not None:
+        record = json.loads(args.training.read_text())
+        extra["training"] = {k: v for k, v in record.items() if k != "curve"}
     extra["evaluations"] = [
         {k: e.get(k) for k in ("label", "n", "dt", "ros", "ros_ci_low", "ros_ci_high", "rmst",
                                "by_horizon", "dt_check", "starts")}

@@ -48,10 +48,14 @@ def test_pin_file_describes_the_script_settings(pins: dict[str, Any]) -> None:
     if settings != (s.DT, s.HORIZON, s.PRESET, s.INDICES):
         pytest.fail(f"{PINS.name} was written with other settings than {SCRIPT.name}; {RERUN}")
     assert pins["eval_set_sha256"] == EVAL_SET_SHA256
-    assert set(pins["controllers"]) == set(s.CONTROLLERS) == {"raibert", "paper-learned", "learned"}
+    assert (
+        set(pins["controllers"])
+        == set(s.CONTROLLERS)
+        == {"raibert", "paper-learned", "learned", "learned-com"}
+    )
 
 
-@pytest.mark.parametrize("name", ["raibert", "paper-learned", "learned"])
+@pytest.mark.parametrize("name", ["raibert", "paper-learned", "learned", "learned-com"])
 def test_shipped_controller_matches_its_pin(pins: dict[str, Any], name: str) -> None:
     pin = pins["controllers"][name]
     got = _script().measure(name)
