@@ -1,9 +1,10 @@
 """Pin the shipped controllers' outcomes on a fixed subset of the frozen evaluation set.
 
-``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned`` and ``learned-com`` on the same
-starts and fails when anything differs from ``tests/data/controller_pins.json``.  After a change
-that is meant to alter a controller's behaviour (a new shipped ``learned``, a change to the
-kernel, the MLP, sample-and-hold or the plant), explain the change and re-run::
+``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned`` and
+``learned-com`` on the same starts and fails when anything differs from
+``tests/data/controller_pins.json``.  After a change that is meant to alter a controller's
+behaviour (a new shipped ``learned``, a change to the kernel, the MLP, sample-and-hold or the
+plant), explain the change and re-run::
 
     .venv/bin/python scripts/pin_controllers.py
 
