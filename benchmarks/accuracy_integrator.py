@@ -45,7 +45,10 @@ def compare(t: np.ndarray, t_ref: np.ndarray, T: float) -> dict[str, float | int
             max=float(err.max()),
         )
     for h in sorted({5.0, T}):
-        out[f"flips_{h:g}s"] = int(np.count_nonzero((a > h) != (b > h)))
+        # Success at h: no fall up to h (at the horizon itself: no fall at all).
+        ok_a = a >= T if h >= T else a > h
+        ok_b = b >= T if h >= T else b > h
+        out[f"flips_{h:g}s"] = int(np.count_nonzero(ok_a != ok_b))
     return out
 
 

@@ -1,0 +1,77 @@
+"""Simulated seconds per CPU-second of ``evaluate_controller``: adaptive vs RK4, side by side.
+
+For each controller, the same frozen-set starts (T = 5 s, one thread, so that CPU seconds are
+the simulator's) are evaluated with the adaptive integrator at its defaults and with RK4 at
+dt = 1e-4 s, alternating in one run; CPU time is ``time.process_time``.  The simulated seconds
+are ``sum(min(t_fall, T))``.  A separate ``simulate`` of the same starts with the adaptive
+integrator gives the mean accepted step and the vector-field evaluations per simulated second
+(RK4: 4 / dt = 40,000 per simulated second, step 1e-4 s).
+
+    .venv/bin/python benchmarks/bench_integrator.py                  # raibert 4,000, learned 2,000
+    .venv/bin/python benchmarks/bench_integrator.py --quick          # a tenth of the starts
+
+Prints one JSON object per controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from hopper.analysis.ros import evaluate_controller
+from hopper.controllers import RaibertController
+from hopper.evalset import load_eval_set
+from hopper.integrate import simulate
+from hopper.weights import load_controller, shipped_weights_path
+
+DEFAULT = (("raibert", 4000), ("learned", 2000), ("paper-learned", 2000))
+
+
+def controller(name: str):  # type: ignore[no-untyped-def]
+    if name == "raibert":
+        return RaibertController()
+    return load_controller(shipped_weights_path(name))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="a tenth of the starts")
+    ap.add_argument("--horizon", type=float, default=5.0)
+    args = ap.parse_args()
+    states = load_eval_set().states
+    T = args.horizon
+    for name, n in DEFAULT:
+        n = n // 10 if args.quick else n
+        X = states[:n]
+        c = controller(name)
+        # Compile both paths outside the timing.
+        evaluate_controller(c, X[:2], horizons=(0.1,), threads=1)
+        evaluate_controller(c, X[:2], horizons=(0.1,), threads=1, integrator="adaptive")
+        row: dict[str, object] = {"controller": name, "starts": n, "horizon": T}
+        for label, kw in (("adaptive", {"integrator": "adaptive"}), ("rk4", {})):
+            t0 = time.process_time()
+            ev = evaluate_controller(c, X, horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]
+            cpu = time.process_time() - t0
+            sim_s = float(np.minimum(ev.t_fall, T).sum())
+            row[label] = {
+                "cpu_s": cpu,
+                "simulated_s": sim_s,
+                "sim_s_per_cpu_s": sim_s / cpu,
+                "ros": float(ev.summary()["ros"]),
+            }
+        a, r = row["adaptive"], row["rk4"]
+        row["speed_ratio"] = a["sim_s_per_cpu_s"] / r["sim_s_per_cpu_s"]  # type: ignore[index]
+        res = simulate(X, c, horizon=T, threads=1, integrator="adaptive")
+        assert res.steps is not None and res.evaluations is not None
+        sim_s = float(np.minimum(res.t_fall, T).sum())
+        row["mean_accepted_step_s"] = sim_s / float(res.steps.sum())
+        row["evaluations_per_simulated_s"] = float(res.evaluations.sum()) / sim_s
+        row["rk4_evaluations_per_simulated_s"] = 4.0 / 1e-4
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
