@@ -442,8 +442,10 @@ def _warm_start(model: Any, settings: PPOSettings, cfg: Any, spec: Any) -> dict[
         if settings.warm_start in SHIPPED_WEIGHTS
         else Path(settings.warm_start)
     )
+    from hopper.controllers import MlpController
+
     controller = load_controller(path)
-    if getattr(controller, "name", "") != "mlp":
+    if not isinstance(controller, MlpController):
         raise ValueError(f"warm_start={settings.warm_start!r} is not an MLP weight file")
     copy_actor(model.policy, controller)
     return {"kind": "actor copied from a weight file", "file": str(path)}

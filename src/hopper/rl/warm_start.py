@@ -13,12 +13,11 @@ Demonstrations are drawn with their own generator, never from the evaluation set
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 
-from hopper.controllers import MlpController, controls, make_controller
+from hopper.controllers import MlpController, RaibertController, controls
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import horizon_steps, simulate
 from hopper.params import ModelParams
@@ -52,7 +51,7 @@ def raibert_demonstrations(
     ``(states (K, 12), actions (K, 2))``: every control instant before each fall.
     """
     _, _, X0 = sample_starts(n_starts, rng, model)
-    raibert = dataclasses.replace(make_controller("raibert"), control_period=control_dt)
+    raibert = RaibertController(control_period=control_dt)
     every = horizon_steps(control_dt, sim_dt)
     res = simulate(
         X0, raibert, model=model, dt=sim_dt, horizon=horizon, record_every=every, threads=1
