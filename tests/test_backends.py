@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 
 from hopper.evaluate import Backend, ProcessPoolBackend, SerialBackend, make_backend
-from hopper.evaluate.backends import ThreadBackend, plan_chunks
+from hopper.evaluate.backends import ThreadBackend, evaluate_population, plan_chunks
 from hopper.initial_conditions import sample_starts
 from hopper.objective import (
     ObjectiveConfig,
     Task,
-    evaluate_population,
     reward_matrix,
     sum_rewards,
 )

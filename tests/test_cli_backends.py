@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hopper.cli import main
-from hopper.evaluate.backends import make_backend
+from hopper.evaluate import make_backend
 
 
 def test_scheduler_without_dask_backend_is_rejected(capsys: pytest.CaptureFixture[str]) -> None:

@@ -9,12 +9,12 @@ import pytest
 
 from hopper.controllers import NetworkController, NetworkSpec, controls
 from hopper.controllers.network import forward_numpy
+from hopper.evaluate.backends import evaluate_population
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import RewardParams, simulate
 from hopper.objective import (
     ObjectiveConfig,
     Task,
-    evaluate_population,
     reward_matrix,
     rewards_to_losses,
     sum_rewards,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from hopper.config import ConfigError, TrainConfig, load_config
-from hopper.evaluate.backends import SerialBackend
+from hopper.evaluate.backends import SerialBackend, evaluate_population
 from hopper.io import read_npz
-from hopper.objective import ObjectiveConfig, Task, evaluate_population
+from hopper.objective import ObjectiveConfig, Task
 from hopper.train import Trainer
 from hopper.weights import load_weights
 

@@ -33,10 +33,13 @@ _KERNEL_SOURCES = (
     "params.py",
     "state.py",
     "dynamics.py",
+    "observe.py",
     "integrate.py",
+    "adaptive.py",
     "controllers/kernel.py",
     "controllers/raibert.py",
     "controllers/network.py",
+    "controllers/mlp.py",
 )
 
 

@@ -61,7 +61,7 @@ from hopper.controllers.kernel import (
 )
 from hopper.controllers.raibert import COMPRESSION, FLIGHT, OTHER, THRUST, autonomous_phase
 from hopper.dynamics import ground_push, leg_compressed, state_derivative_in
-from hopper.integrate import _observe
+from hopper.observe import observe_state
 from hopper.params import (
     GROUND_ANCHORED,
     LEG_FIXED_STOP,
@@ -611,7 +611,7 @@ def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, w
     else:
         g[EV_THETA] = 1.0
         g[EV_PHI] = 1.0
-    y_com, integrand, clearance, clear_h, phi_w, vx = _observe(x, p, rw[0], rw[1], rw[2])
+    y_com, integrand, clearance, clear_h, phi_w, vx = observe_state(x, p, rw[0], rw[1], rw[2])
     g[EV_FALL] = y_com
     g[EV_CLEAR] = clear_h if wu[1] else 1.0
     g[EV_UPRIGHT] = min(wt[0] - abs(phi_w), wt[1] - abs(vx)) if wu[0] else 1.0
@@ -644,7 +644,7 @@ def _lowest(g0, gs, g1, e):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def _upright_at(t, x, p, rw, wt, win_lo, win_hi, t_upright):  # type: ignore[no-untyped-def]
     """Record ``t`` in every watched window holding ``t`` if ``x`` is outside the bounds."""
-    _, _, _, _, phi_w, vx = _observe(x, p, rw[0], rw[1], rw[2])
+    _, _, _, _, phi_w, vx = observe_state(x, p, rw[0], rw[1], rw[2])
     if abs(phi_w) <= wt[0] and abs(vx) <= wt[1]:
         return
     for k in range(win_lo.shape[0]):
@@ -744,7 +744,7 @@ def _adaptive_one(
         hu[0] = u0h
         hu[1] = u1h
     _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
-    y_com, _, clear_min, c0, _, _ = _observe(x, p, rw[0], rw[1], rw[2])
+    y_com, _, clear_min, c0, _, _ = observe_state(x, p, rw[0], rw[1], rw[2])
     _upright_at(0.0, x, p, rw, wt, win_lo, win_hi, t_upright)
     t_clear = math.inf
     if c0 <= 0.0:
@@ -974,7 +974,7 @@ def _adaptive_one(
         for j in range(n):
             x[j] = xn[j]
             k1[j] = K[6, j]
-        _, _, cl_end, _, _, _ = _observe(x, p, rw[0], rw[1], rw[2])
+        _, _, cl_end, _, _, _ = observe_state(x, p, rw[0], rw[1], rw[2])
         clear_min = min(clear_min, min(cl_end, cl_samples))
         for e in range(N_EV):
             fresh[e] = 0

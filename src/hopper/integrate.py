@@ -31,8 +31,9 @@ from hopper._jit import MAX_THREADS, njit, prange
 from hopper.controllers import Controller
 from hopper.controllers.kernel import KIND_HELD, control, initial_mode, update_mode
 from hopper.dynamics import state_derivative
-from hopper.params import P_A_MAX, P_A_MIN, P_M, ModelParams, P_m, P_r1, P_r2
-from hopper.state import N_STATE, wrap_angle
+from hopper.observe import observe_state, watch_upright
+from hopper.params import P_A_MAX, P_A_MIN, ModelParams
+from hopper.state import N_STATE
 
 CAUSE_NONE = 0
 CAUSE_COM_BELOW_GROUND = 1
@@ -200,48 +201,6 @@ def _closed_loop(
 
 
 @njit(cache=True)
-def _observe(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d_hvel: float):  # type: ignore[no-untyped-def]
-    """What the run watches in one state, sharing the trig.
-
-    Returns ``(y_com, shaped integrand, body clearance, clear height, phi_w, x_com_dot)``: the
-    body clearance is the lower of the hip and the body COM [m]; the clear height is the lowest
-    of the COM, the hip and the body's far end ``hip + 2 r2 e(phi)`` [m] (metric.md §2
-    ``clear``).
-    """
-    M = p[P_M]
-    m = p[P_m]
-    r1 = p[P_r1]
-    r2 = p[P_r2]
-    st = math.sin(x[2])
-    ct = math.cos(x[2])
-    cp = math.cos(x[3])
-    r = x[4]
-    mu = m * r1 + M * r
-    y_com = x[1] + (mu * ct + M * r2 * cp) / (m + M)
-    vx_com = x[5] + (M * x[9] * st + mu * x[7] * ct + M * r2 * x[8] * cp) / (m + M)
-    phi_w = wrap_angle(x[3])
-    dh = y_com - d_height
-    dv = vx_com - d_hvel
-    integrand = max(1.0 - gamma * (phi_w * phi_w + dh * dh + dv * dv), 0.0)
-    hip_y = x[1] + r * ct
-    clearance = min(hip_y, hip_y + r2 * cp)
-    clear_h = min(y_com, min(hip_y, hip_y + 2.0 * r2 * cp))
-    return y_com, integrand, clearance, clear_h, phi_w, vx_com
-
-
-@njit(cache=True)
-def _watch_upright(  # type: ignore[no-untyped-def]
-    step, t, phi_w, vx_com, win_lo, win_hi, max_phi, max_vx, t_upright
-):
-    """Record ``t`` as the first upright violation of every window that holds step ``step``."""
-    if abs(phi_w) <= max_phi and abs(vx_com) <= max_vx:
-        return
-    for k in range(win_lo.shape[0]):
-        if win_lo[k] <= step <= win_hi[k] and t_upright[k] == math.inf:
-            t_upright[k] = t
-
-
-@njit(cache=True)
 def _simulate_one(
     x0: np.ndarray,
     kind: int,
@@ -293,8 +252,8 @@ def _simulate_one(
     t_upright[:] = math.inf
 
     mode = initial_mode(kind, x, p)
-    y_prev, g_prev, clear_min, c_prev, phi_w, vx = _observe(x, p, gamma, d_height, d_hvel)
-    _watch_upright(0, 0.0, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
+    y_prev, g_prev, clear_min, c_prev, phi_w, vx = observe_state(x, p, gamma, d_height, d_hvel)
+    watch_upright(0, 0.0, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
     t_clear = math.inf
     if c_prev <= 0.0:
         t_clear = 0.0
@@ -344,7 +303,7 @@ def _simulate_one(
             break
         # The actuator cannot leave its stroke (model.md §1).
         xn[10] = min(max(xn[10], a_min), a_max)
-        y_new, g_new, clear, c_new, phi_w, vx = _observe(xn, p, gamma, d_height, d_hvel)
+        y_new, g_new, clear, c_new, phi_w, vx = observe_state(xn, p, gamma, d_height, d_hvel)
         if not (math.isfinite(y_new) and math.isfinite(g_new) and math.isfinite(c_new)):
             t_fall = (i + 1) * dt
             cause = CAUSE_NONFINITE
@@ -377,7 +336,7 @@ def _simulate_one(
             for j in range(n):
                 x[j] = xn[j]
             break
-        _watch_upright(i + 1, (i + 1) * dt, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
+        watch_upright(i + 1, (i + 1) * dt, phi_w, vx, win_lo, win_hi, max_phi, max_vx, t_upright)
         shaped += 0.5 * (g_prev + g_new) * dt
         clear_min = min(clear_min, clear)
         for j in range(n):
@@ -421,14 +380,6 @@ def _simulate_serial(inputs, outputs):  # type: ignore[no-untyped-def]
 def _simulate_threaded(inputs, outputs):  # type: ignore[no-untyped-def]
     for b in prange(inputs[0].shape[0]):
         _run_row(b, inputs, outputs)
-
-
-@njit(cache=True)
-def _controls_batch(kind, X, modes, gains, W, widx, netspec, n_hidden, p, out):  # type: ignore[no-untyped-def]
-    for b in range(X.shape[0]):
-        u0, u1 = control(kind, X[b], modes[b], gains, W[widx[b]], netspec, n_hidden, p)
-        out[b, 0] = u0
-        out[b, 1] = u1
 
 
 def horizon_steps(horizon: float, dt: float) -> int:

@@ -29,7 +29,7 @@ import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -38,13 +38,9 @@ from hopper.integrate import RewardParams, horizon_steps, simulate
 from hopper.params import ModelParams
 from hopper.state import N_STATE
 
-if TYPE_CHECKING:
-    from hopper.evaluate.backends import Backend
-
 __all__ = [
     "ObjectiveConfig",
     "Task",
-    "evaluate_population",
     "reward_matrix",
     "rewards_to_losses",
     "sum_rewards",
@@ -213,20 +209,6 @@ def sum_rewards(matrix: np.ndarray) -> np.ndarray:
     if M.ndim != 2:
         raise ValueError(f"matrix has shape {M.shape}; expected (P, N)")
     return np.array([math.fsum(row) for row in M.tolist()], dtype=np.float64)
-
-
-def evaluate_population(task: Task, W: np.ndarray, backend: Backend | None = None) -> np.ndarray:
-    """``R(w, X0, T)`` for every row of ``W (P, n_params)``: ``(P,)`` rewards [s] (maximised).
-
-    ``backend`` decides where the simulations run (default: in this process, one thread); every
-    backend returns the same bits.
-    """
-    if backend is None:
-        from hopper.evaluate.backends import SerialBackend
-
-        with SerialBackend() as serial:
-            return serial.evaluate(task, W)
-    return backend.evaluate(task, W)
 
 
 def rewards_to_losses(rewards: np.ndarray) -> np.ndarray:

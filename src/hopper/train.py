@@ -84,7 +84,7 @@ from hopper.config import METHOD_SECTIONS, TrainConfig
 from hopper.controllers import NetworkController, RaibertController
 from hopper.controllers.pretrain import PretrainSettings, initial_weights, pretrain
 from hopper.evalset import first_frozen_starts
-from hopper.evaluate.backends import Backend, make_backend
+from hopper.evaluate import Backend, make_backend
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import simulate
 from hopper.io import provenance, read_json, read_npz, write_json, write_npz

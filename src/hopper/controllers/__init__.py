@@ -263,8 +263,7 @@ def controls(
     ``states`` (B, 12) -> ``(B, 2)`` controls.  ``modes`` (B,) default to the phase read off each
     state; ``weight_index`` (B,) picks the population row of each state (default 0).
     """
-    from hopper.controllers.kernel import initial_mode
-    from hopper.integrate import _controls_batch
+    from hopper.controllers.kernel import controls_batch, initial_mode
 
     X = np.ascontiguousarray(np.asarray(states, dtype=np.float64).reshape(-1, 12))
     p = np.asarray(params, dtype=np.float64)
@@ -273,7 +272,7 @@ def controls(
     if weight_index is None:
         weight_index = np.zeros(X.shape[0], dtype=np.int64)
     out = np.empty((X.shape[0], 2))
-    _controls_batch(
+    controls_batch(
         controller.kind,
         X,
         np.asarray(modes, dtype=np.int64),

@@ -66,3 +66,11 @@ def update_mode(kind: int, mode: int, x: np.ndarray, p: np.ndarray) -> int:
     if kind == KIND_RAIBERT_SM:
         return next_mode(mode, x, p)
     return autonomous_phase(x, p)
+
+
+@njit(cache=True)
+def controls_batch(kind, X, modes, gains, W, widx, netspec, n_hidden, p, out):  # type: ignore[no-untyped-def]
+    for b in range(X.shape[0]):
+        u0, u1 = control(kind, X[b], modes[b], gains, W[widx[b]], netspec, n_hidden, p)
+        out[b, 0] = u0
+        out[b, 1] = u1

@@ -7,12 +7,41 @@ backend is a context manager that owns its workers.  Backends: ``serial`` (this 
 implements the same :class:`~hopper.evaluate.backends.Backend` protocol.
 """
 
+from __future__ import annotations
+
+from typing import Any
+
 from hopper.evaluate.backends import (
-    BACKENDS,
     Backend,
     ProcessPoolBackend,
     SerialBackend,
-    make_backend,
+    ThreadBackend,
 )
 
 __all__ = ["BACKENDS", "Backend", "ProcessPoolBackend", "SerialBackend", "make_backend"]
+
+
+#: Backend names accepted by :func:`make_backend` (and ``hopper train --backend``).
+BACKENDS = ("serial", "threads", "process", "dask")
+
+
+def make_backend(name: str = "process", workers: int = 0, scheduler: str = "") -> Any:
+    """A backend by name: ``serial``, ``threads``, ``process`` (default) or ``dask``.
+
+    ``workers``: 0 means one per core (for ``dask`` without a scheduler: local worker
+    processes; with one: how many workers to wait for).  ``scheduler``: a Dask scheduler
+    address ``tcp://HOST:PORT``; empty starts a local cluster.
+    """
+    if name == "dask":
+        from hopper.evaluate.dask_backend import DaskBackend
+
+        return DaskBackend(scheduler or None, workers=workers or None)
+    if scheduler:
+        raise ValueError(f"scheduler={scheduler!r} needs backend 'dask', not {name!r}")
+    if name == "serial":
+        return SerialBackend()
+    if name == "threads":
+        return ThreadBackend(workers)
+    if name == "process":
+        return ProcessPoolBackend(workers)
+    raise ValueError(f"backend={name!r} is not known; choose one of {list(BACKENDS)}")

@@ -29,12 +29,11 @@ import numpy as np
 from hopper.objective import ObjectiveConfig, Task, reward_matrix, sum_rewards
 
 __all__ = [
-    "BACKENDS",
     "Backend",
     "ProcessPoolBackend",
     "SerialBackend",
     "ThreadBackend",
-    "make_backend",
+    "evaluate_population",
 ]
 
 
@@ -269,27 +268,13 @@ class ProcessPoolBackend(_BackendBase):
         return {"backend": self.name, "workers": self.workers, "context": self.context}
 
 
-#: Backend names accepted by :func:`make_backend` (and ``hopper train --backend``).
-BACKENDS = ("serial", "threads", "process", "dask")
+def evaluate_population(task: Task, W: np.ndarray, backend: Backend | None = None) -> np.ndarray:
+    """``R(w, X0, T)`` for every row of ``W (P, n_params)``: ``(P,)`` rewards [s] (maximised).
 
-
-def make_backend(name: str = "process", workers: int = 0, scheduler: str = "") -> Any:
-    """A backend by name: ``serial``, ``threads``, ``process`` (default) or ``dask``.
-
-    ``workers``: 0 means one per core (for ``dask`` without a scheduler: local worker
-    processes; with one: how many workers to wait for).  ``scheduler``: a Dask scheduler
-    address ``tcp://HOST:PORT``; empty starts a local cluster.
+    ``backend`` decides where the simulations run (default: in this process, one thread); every
+    backend returns the same bits.
     """
-    if name == "dask":
-        from hopper.evaluate.dask_backend import DaskBackend
-
-        return DaskBackend(scheduler or None, workers=workers or None)
-    if scheduler:
-        raise ValueError(f"scheduler={scheduler!r} needs backend 'dask', not {name!r}")
-    if name == "serial":
-        return SerialBackend()
-    if name == "threads":
-        return ThreadBackend(workers)
-    if name == "process":
-        return ProcessPoolBackend(workers)
-    raise ValueError(f"backend={name!r} is not known; choose one of {list(BACKENDS)}")
+    if backend is None:
+        with SerialBackend() as serial:
+            return serial.evaluate(task, W)
+    return backend.evaluate(task, W)
