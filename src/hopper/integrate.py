@@ -382,6 +382,16 @@ def _simulate_threaded(inputs, outputs):  # type: ignore[no-untyped-def]
         _run_row(b, inputs, outputs)
 
 
+#: Spacing of recorded trajectory samples for pictures and replays [s]: one per millisecond of
+#: simulated time, fine enough for strobes and animations at any step.
+RECORD_PERIOD = 1e-3
+
+
+def record_every_for(dt: float, period: float = RECORD_PERIOD) -> int:
+    """Steps of ``dt`` [s] between recorded samples, about one per ``period`` [s] (at least 1)."""
+    return max(1, round(period / dt))
+
+
 def horizon_steps(horizon: float, dt: float) -> int:
     """Number of steps of size ``dt`` in ``horizon``; the horizon must be a multiple of dt."""
     if not (math.isfinite(dt) and dt > 0):

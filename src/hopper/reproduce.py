@@ -620,14 +620,13 @@ class _Named:
 
 
 def _controllers(ctx: _Context) -> list[_Named]:
-    from hopper.commands.common import resolve_controller
     from hopper.weights import load_controller, shipped_weights_path
 
     trained_file = ctx.out / "trained.npz"
     learned_file = shipped_weights_path("learned")
     trained = load_controller(trained_file)
     raibert = RaibertController()
-    learned = resolve_controller("learned", None)
+    learned = load_controller(learned_file)
     out = []
     for label, c, f in (
         (TRAINED, trained, trained_file),
@@ -813,9 +812,8 @@ def _plot_arrays(res: Any) -> tuple[np.ndarray, np.ndarray]:
 def _step_strobe(
     ctx: _Context, named: dict[str, _Named], starts: _Starts, evals: dict[str, Evaluation]
 ) -> dict[str, Any]:
-    from hopper.commands.simulate import record_every_for
     from hopper.initial_conditions import drop_states
-    from hopper.integrate import simulate
+    from hopper.integrate import record_every_for, simulate
 
     plan = ctx.plan
     i, rule = hard_recovery_start(evals[TRAINED], evals[RAIBERT], starts.body_angle)
@@ -1094,14 +1092,17 @@ def _write_report(
     strobe: dict[str, Any],
     train_info: dict[str, Any],
 ) -> dict[str, Any]:
-    from hopper.commands.evaluate import NamedController, StartSet, paired_dicts, write_evaluation
-    from hopper.commands.report import (
+    from hopper.analysis.pages import (
         Block,
-        _md,
-        _write_text,
+        NamedController,
+        StartSet,
         criteria_rows,
         metric_rows,
+        paired_dicts,
         paired_table,
+        to_markdown,
+        write_evaluation,
+        write_text,
     )
 
     out, plan, s = ctx.out, ctx.plan, ctx.settings
@@ -1308,7 +1309,7 @@ def _write_report(
             f"{starts.source.get('sha256', '')[:12]}…; created {prov['created_utc']}.",
         )
     )
-    _write_text(out / "report.md", _md(b))
+    write_text(out / "report.md", to_markdown(b))
 
     report = {
         "format": "hopper-reproduce-report-1",

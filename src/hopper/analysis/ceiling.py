@@ -104,6 +104,7 @@ from hopper.integrate import (
     RewardParams,
     SuccessParams,
     horizon_steps,
+    record_every_for,
     simulate,
 )
 from hopper.optim.cmaes import CMAES, CMAESSettings
@@ -139,7 +140,6 @@ __all__ = [
 
 _DEFAULT_SPEC = NetworkSpec()
 #: Spacing of the recorded samples of the warm-start run and of :func:`replay` [s].
-RECORD_PERIOD = 1e-3
 #: Spacing of the samples of the closed-loop part (``upright``) that grade its last second [s].
 UPRIGHT_WATCH_PERIOD = 1e-2
 
@@ -704,7 +704,7 @@ def warm_start_actions(
     model = model if model is not None else ModelParams()
     dt = settings.dt_confirm
     n_seg = horizon_steps(settings.segment, dt)
-    rec = max(1, round(RECORD_PERIOD / dt))
+    rec = record_every_for(dt)
     while n_seg % rec:
         rec -= 1
     res = simulate(
@@ -1187,7 +1187,7 @@ def replay(
     step = settings.dt_confirm if dt is None else float(dt)
     n_seg = horizon_steps(settings.segment, step)
     n_tail = horizon_steps(settings.horizon - settings.open_loop, step) if settings.upright else 0
-    rec = max(1, round(RECORD_PERIOD / step))
+    rec = record_every_for(step)
     while n_seg % rec or n_tail % rec:
         rec -= 1
     U = np.asarray(schedule, dtype=np.float64).reshape(1, settings.n_knots, 2)

@@ -19,16 +19,15 @@ import math
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hopper.analysis.pages import NamedController, StartSet, paired_dicts, write_evaluation
 from hopper.analysis.ros import (
     Evaluation,
     Simulator,
-    compare_evaluations,
     evaluate_controller,
     json_ready,
     revolution_counts,
@@ -47,11 +46,11 @@ from hopper.commands.common import (
     resolve_controller,
     warn,
 )
-from hopper.controllers import CONTROLLER_NAMES, Controller
+from hopper.controllers import CONTROLLER_NAMES
 from hopper.evalset import load_eval_set
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import horizon_steps
-from hopper.io import provenance, to_json, write_json, write_npz
+from hopper.io import to_json
 from hopper.params import ModelParams
 from hopper.starts import read_starts
 from hopper.weights import SHIPPED_WEIGHTS, load_controller
@@ -61,24 +60,6 @@ DEFAULT_DT = 1e-4
 
 
 # --------------------------------------------------------------------------- controllers
-
-
-@dataclass(frozen=True, eq=False)
-class NamedController:
-    """A controller with the label a report shows and what identifies it."""
-
-    controller: Controller
-    label: str
-    weights: str | None = None
-    weights_sha256: str | None = None
-
-    def describe(self) -> dict[str, Any]:
-        d = self.controller.to_dict()
-        d["label"] = self.label
-        if self.weights is not None:
-            d["weights_file"] = self.weights
-            d["weights_sha256"] = self.weights_sha256
-        return d
 
 
 def _file_sha256(path: str) -> str:
@@ -126,32 +107,6 @@ def controller_from_spec(text: str, *, option: str) -> NamedController:
 
 
 # --------------------------------------------------------------------------- starts
-
-
-@dataclass(frozen=True, eq=False)
-class StartSet:
-    """Initial states with a description of where they came from (for ``config.json``)."""
-
-    body_angle: np.ndarray
-    hip_angle: np.ndarray
-    states: np.ndarray
-    source: dict[str, Any]
-
-    @property
-    def n(self) -> int:
-        return int(self.states.shape[0])
-
-    @property
-    def title(self) -> str:
-        s = self.source
-        if s["source"] == "frozen evaluation set":
-            return (
-                f"frozen evaluation set v{s['version']} ({s['n']} starts, "
-                f"sha256 {s['sha256'][:12]}…)"
-            )
-        if s["source"] == "file":
-            return f"{s['file']} ({s['n']} starts, sha256 {s['sha256'][:12]}…)"
-        return f"{s['n']} random starts (seed {s['seed']})"
 
 
 def add_start_options(p: argparse.ArgumentParser) -> None:
@@ -380,15 +335,6 @@ def format_evaluation(label: str, ev: Evaluation) -> list[str]:
     return lines
 
 
-def paired_dicts(a: Evaluation, b: Evaluation) -> list[dict[str, Any]]:
-    out = []
-    for T in a.horizons:
-        d = compare_evaluations(a, b, T).to_dict()
-        d["horizon"] = T
-        out.append(d)
-    return out
-
-
 def format_paired(label_a: str, label_b: str, paired: list[dict[str, Any]]) -> list[str]:
     lines = [f"paired ({label_a} = A, {label_b} = B):"]
     for d in paired:
@@ -438,56 +384,6 @@ def _horizons(args: argparse.Namespace) -> tuple[float, ...]:
         if not any(math.isclose(T, u) for u in hs):
             hs.append(T)
     return tuple(hs)
-
-
-def write_evaluation(
-    directory: Path,
-    evaluations: list[tuple[NamedController, Evaluation]],
-    starts: StartSet,
-    summary: dict[str, Any],
-    extra_config: dict[str, Any] | None = None,
-) -> None:
-    """Write ``results.npz`` (per start; B's arrays end in ``_b``), config and summary JSON."""
-    arrays: dict[str, np.ndarray] = {
-        "body_angle": starts.body_angle,
-        "hip_angle": starts.hip_angle,
-    }
-    for k, (_, ev) in enumerate(evaluations):
-        suffix = "" if k == 0 else "_b" if k == 1 else f"_{k}"
-        for name, value in ev.arrays().items():
-            arrays[name + suffix] = value
-    first = evaluations[0][1]
-    # A survival curve at 10 ms resolution up to the longest horizon, ready to plot.
-    times = np.linspace(0.0, first.max_horizon, int(round(first.max_horizon * 100)) + 1)
-    arrays["survival_times"] = times
-    for k, (_, ev) in enumerate(evaluations):
-        suffix = "" if k == 0 else "_b" if k == 1 else f"_{k}"
-        arrays["survival" + suffix] = ev.survival(times)
-    config: dict[str, Any] = {
-        "command": "evaluate",
-        "controllers": [nc.describe() for nc, _ in evaluations],
-        "model": first.model,
-        "integrator": "RK4, fixed step"
-        if first.numerics is None or first.numerics.get("integrator") == "rk4"
-        else "Dormand-Prince 5(4), error-controlled, events located",
-        "numerics": first.numerics or {"integrator": "rk4", "dt": first.dt},
-        "dt": first.dt,
-        "horizons": list(first.horizons),
-        "success_criterion": first.criterion,
-        "dt_check": first.success_half is not None,
-        "threads": first.threads,
-        "starts": starts.source,
-        "states_sha256": first.states_sha256,
-        "confidence": first.confidence,
-        "provenance": provenance(),
-    }
-    if extra_config:
-        config.update(extra_config)
-    config = json_ready(config)
-    arrays["config"] = np.array(to_json(config, indent=None))
-    write_npz(directory / "results.npz", **arrays)
-    write_json(directory / "config.json", config)
-    write_json(directory / "summary.json", json_ready(summary))
 
 
 def run(args: argparse.Namespace) -> int:

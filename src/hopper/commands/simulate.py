@@ -41,20 +41,14 @@ from hopper.integrate import (
     RewardParams,
     SimulationResult,
     horizon_steps,
+    record_every_for,
     simulate,
 )
 from hopper.io import provenance, to_json, write_json, write_npz
 from hopper.params import ModelParams
 
-#: Spacing of the recorded samples [s]: ``record_every = max(1, round(RECORD_PERIOD / dt))``.
-RECORD_PERIOD = 1e-3
 #: Picture formats accepted by ``--strobe`` (matplotlib's Agg canvas).
 STROBE_FORMATS = (".png", ".pdf", ".svg")
-
-
-def record_every_for(dt: float) -> int:
-    """Steps between recorded samples for step ``dt`` [s]: about one sample per millisecond."""
-    return max(1, round(RECORD_PERIOD / dt))
 
 
 # --------------------------------------------------------------------------- options
