@@ -88,20 +88,27 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _shorthands(args: argparse.Namespace, keys: dict[str, str]) -> dict[str, Any]:
+    """The dotted configuration keys that ``--seed``, ``--workers`` etc. stand for, when given.
+
+    ``keys`` maps an option's attribute name to its key (``{"seed": "run.seed"}``).
+    """
+    return {key: getattr(args, a) for a, key in keys.items() if getattr(args, a) is not None}
+
+
 def _cli_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
     from hopper.config import ConfigError, TrainConfig, apply_overrides, load_config
 
-    top: dict[str, Any] = {}
-    if args.seed is not None:
-        top["run.seed"] = args.seed
-    if args.workers is not None:
-        top["run.workers"] = args.workers
-    if args.backend is not None:
-        top["run.backend"] = args.backend
-    if args.scheduler is not None:
-        top["run.scheduler"] = args.scheduler
-    if args.success is not None:
-        top["eval.success"] = args.success
+    top = _shorthands(
+        args,
+        {
+            "seed": "run.seed",
+            "workers": "run.workers",
+            "backend": "run.backend",
+            "scheduler": "run.scheduler",
+            "success": "eval.success",
+        },
+    )
     try:
         if base is not None and args.config is None:
             from hopper.config import toml_value
@@ -240,13 +247,10 @@ def _ppo_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
     for option, value in (("--backend", args.backend), ("--scheduler", args.scheduler)):
         if value is not None:
             raise CLIError(option, value, "PPO steps its hoppers in this process (no backend)")
-    top: dict[str, Any] = {}
-    if args.seed is not None:
-        top["run.seed"] = args.seed
-    if args.workers is not None:
-        top["ppo.threads"] = args.workers
-    if args.success is not None:
-        top["eval.success"] = args.success
+    # --workers is the simulator's threads: PPO has no pool of workers.
+    top = _shorthands(
+        args, {"seed": "run.seed", "workers": "ppo.threads", "success": "eval.success"}
+    )
     try:
         data = base if base is not None else read_toml(args.config)
         data = apply_overrides(data, [f"{k}={toml_value(v)}" for k, v in top.items()])
