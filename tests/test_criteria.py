@@ -16,7 +16,7 @@ import pytest
 
 import reference_model as ref
 from hopper.analysis.ros import evaluate_controller, revolution_counts
-from hopper.controllers import make_controller
+from hopper.controllers import controls, make_controller
 from hopper.initial_conditions import drop_states, sample_starts
 from hopper.integrate import CAUSE_BODY_BELOW_GROUND, CRITERIA, SuccessParams, simulate
 from hopper.params import ModelParams
@@ -158,3 +158,39 @@ def test_revolution_counts() -> None:
     assert d["counts"] == {"-2": 2, "0": 2, "1": 1, "3": 1}
     assert d["fraction_at_least_one_turn"] == pytest.approx(4 / 6)
     assert d["median_abs"] == pytest.approx(np.median([0.1, 0.4, 1.2, 2.7, 2.1, 3.0]))
+
+
+def test_the_environment_ends_on_clear_and_reports_upright() -> None:
+    pytest.importorskip("gymnasium")
+    from hopper.gym import RaibertHopperEnv
+
+    # Unactuated and dropped upside down: the body reaches the ground before the COM does.
+    runs = {}
+    for end in ("com", "clear"):
+        env = RaibertHopperEnv(control_dt=0.01, sim_dt=DT, horizon=3.0, terminate_on=end)
+        env.reset(options={"body_angle": 3.0, "hip_angle": 0.2})
+        steps, info, done = 0, {}, False
+        while not done:
+            _, _, term, trunc, info = env.step(np.zeros(2))
+            steps, done = steps + 1, term or trunc
+        runs[end] = (steps, info, term)
+    assert runs["clear"][0] < runs["com"][0]
+    assert runs["clear"][1]["cause"] == "body_below_ground" and runs["clear"][2]
+    assert not runs["clear"][1]["upright"] and not runs["com"][1]["upright"]
+    # Raibert's controller from a vertical drop, held every 10 ms, ends upright; with the bonus
+    # each upright control step pays its length more.
+    from hopper.gym.env import HopperBatch, HopperEnvConfig
+
+    raibert = make_controller("raibert")
+    for bonus in (0.0, 1.0):
+        cfg = HopperEnvConfig(control_dt=0.01, sim_dt=DT, horizon=3.0, upright_bonus=bonus)
+        b = HopperBatch(cfg, 1)
+        b.set_starts(None, drop_states(0.0, 0.0)[None, :])
+        total = 0.0
+        while not b.done[0]:
+            u = controls(raibert, b.states, PARAMS.to_array())
+            r, _, _ = b.step(cfg.action_from_controls(u))
+            total += float(r[0])
+        assert b.upright()[0]
+        runs[bonus] = total
+    assert runs[1.0] - runs[0.0] >= 1.0  # at least the last second was upright, paid 1/s

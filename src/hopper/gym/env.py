@@ -457,8 +457,8 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Parameters
     ----------
-    control_dt, sim_dt, horizon, preset, model, reward, u0_range, u1_range :
-        see :class:`HopperEnvConfig`.
+    control_dt, sim_dt, horizon, preset, model, reward, u0_range, u1_range, terminate_on,
+    upright_bonus : see :class:`HopperEnvConfig`.
     config : a complete :class:`HopperEnvConfig` instead of the separate options.
     render_mode : only ``None`` (the project draws robots from saved trajectories).
 
@@ -484,6 +484,8 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
         reward: RewardParams | None = None,
         u0_range: tuple[float, float] = _DEFAULT_SPEC.u0_range,
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
+        terminate_on: str = "com",
+        upright_bonus: float = 0.0,
         config: HopperEnvConfig | None = None,
         render_mode: str | None = None,
     ) -> None:
@@ -494,6 +496,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
             config = HopperEnvConfig.from_options(
                 control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
                 model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
+                terminate_on=terminate_on, upright_bonus=upright_bonus,
             )  # fmt: skip
         self.config = config
         self._batch = HopperBatch(config, 1)

@@ -139,6 +139,8 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
         reward: RewardParams | None = None,
         u0_range: tuple[float, float] = _DEFAULT_SPEC.u0_range,
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
+        terminate_on: str = "com",
+        upright_bonus: float = 0.0,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None")
@@ -146,6 +148,7 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
             config = HopperEnvConfig.from_options(
                 control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
                 model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
+                terminate_on=terminate_on, upright_bonus=upright_bonus,
             )  # fmt: skip
         try:
             mode = AutoresetMode(autoreset_mode)
