@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import os
 from pathlib import Path
+from typing import Any
 
 import numba
 from numba import njit, prange  # noqa: F401  (re-exported)
@@ -76,3 +77,24 @@ def _choose_cache_dir() -> str | None:
 _cache_dir = _choose_cache_dir()
 if _cache_dir is not None:
     numba.config.CACHE_DIR = _cache_dir  # type: ignore[attr-defined]
+
+
+def run_batch(serial: Any, threaded: Any, inputs: tuple, outputs: tuple, *, threads: int) -> None:
+    """Run a batched driver: ``serial(inputs, outputs)`` on one thread, else ``threaded`` on
+    ``threads`` numba threads (0: every core), with the thread count restored afterwards.
+
+    Both drivers call the same row function, so the outputs are the same bits either way.
+    Small chunks: trajectories end at very different times, so rows are handed out finely.
+    """
+    n_rows = inputs[0].shape[0]
+    if threads == 1 or n_rows <= 1:
+        serial(inputs, outputs)
+        return
+    n_threads = MAX_THREADS if threads <= 0 else int(threads)
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(n_threads, MAX_THREADS))
+    try:
+        with numba.parallel_chunksize(4):
+            threaded(inputs, outputs)
+    finally:
+        numba.set_num_threads(previous)

@@ -47,10 +47,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numba
 import numpy as np
 
-from hopper._jit import MAX_THREADS, njit, prange
+from hopper._jit import njit, prange, run_batch
 from hopper.controllers.kernel import (
     KIND_MLP,
     KIND_NETWORK,
@@ -1122,15 +1121,5 @@ def run_adaptive(
                          "final_mode", "fell", "t_clear", "t_upright", "steps", "evaluations",
                          "event_time", "event_id")
     )  # fmt: skip
-    if threads == 1 or B <= 1:
-        _run_serial(inputs, outputs)
-    else:
-        n_threads = MAX_THREADS if threads <= 0 else int(threads)
-        previous = numba.get_num_threads()
-        numba.set_num_threads(min(n_threads, MAX_THREADS))
-        try:
-            with numba.parallel_chunksize(4):
-                _run_threaded(inputs, outputs)
-        finally:
-            numba.set_num_threads(previous)
+    run_batch(_run_serial, _run_threaded, inputs, outputs, threads=threads)
     return out

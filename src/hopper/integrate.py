@@ -24,10 +24,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numba
 import numpy as np
 
-from hopper._jit import MAX_THREADS, njit, prange
+from hopper._jit import njit, prange, run_batch
 from hopper.controllers import Controller
 from hopper.controllers.kernel import KIND_HELD, control, initial_mode, update_mode
 from hopper.dynamics import state_derivative
@@ -543,18 +542,7 @@ def simulate(
         int(record_every) if record_every else 1,
     )
     outputs = (traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright)
-    if threads == 1 or B <= 1:
-        _simulate_serial(inputs, outputs)
-    else:
-        n_threads = MAX_THREADS if threads <= 0 else int(threads)
-        previous = numba.get_num_threads()
-        numba.set_num_threads(min(n_threads, MAX_THREADS))
-        try:
-            # Small chunks: trajectories end at very different times, so hand them out finely.
-            with numba.parallel_chunksize(4):
-                _simulate_threaded(inputs, outputs)
-        finally:
-            numba.set_num_threads(previous)
+    run_batch(_simulate_serial, _simulate_threaded, inputs, outputs, threads=threads)
     horizon_f = n_steps * dt
     result = SimulationResult(
         t_fall=t_fall,
