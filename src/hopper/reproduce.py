@@ -57,6 +57,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hopper.analysis.pages import StartSet
 from hopper.analysis.ros import (
     CRITERION_TEXT,
     Evaluation,
@@ -643,15 +644,7 @@ def _controllers(ctx: _Context) -> list[_Named]:
     return out
 
 
-@dataclass(frozen=True, eq=False)
-class _Starts:
-    body_angle: np.ndarray
-    hip_angle: np.ndarray
-    states: np.ndarray
-    source: dict[str, Any]
-
-
-def _eval_starts(ctx: _Context) -> _Starts:
+def _eval_starts(ctx: _Context) -> StartSet:
     from hopper.evalset import load_eval_set
 
     es = load_eval_set(ctx.model)
@@ -661,10 +654,10 @@ def _eval_starts(ctx: _Context) -> _Starts:
         source.update(subset=f"first {n} of {es.n}", n=n)
     states = np.ascontiguousarray(es.states[:n])
     source["sha256_states"] = states_sha256(states)
-    return _Starts(es.body_angle[:n].copy(), es.hip_angle[:n].copy(), states, source)
+    return StartSet(es.body_angle[:n].copy(), es.hip_angle[:n].copy(), states, source)
 
 
-def _step_evaluate(ctx: _Context, nc: _Named, starts: _Starts) -> dict[str, Any]:
+def _step_evaluate(ctx: _Context, nc: _Named, starts: StartSet) -> dict[str, Any]:
     plan = ctx.plan
     path = f"evaluation/{nc.label}.npz"
     config = {
@@ -695,7 +688,7 @@ def _step_evaluate(ctx: _Context, nc: _Named, starts: _Starts) -> dict[str, Any]
     )
 
 
-def _step_dt_check(ctx: _Context, nc: _Named, starts: _Starts) -> dict[str, Any]:
+def _step_dt_check(ctx: _Context, nc: _Named, starts: StartSet) -> dict[str, Any]:
     plan = ctx.plan
     m = min(plan.dt_check_n, starts.states.shape[0])
     T = plan.horizons[0]
@@ -810,7 +803,7 @@ def _plot_arrays(res: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _step_strobe(
-    ctx: _Context, named: dict[str, _Named], starts: _Starts, evals: dict[str, Evaluation]
+    ctx: _Context, named: dict[str, _Named], starts: StartSet, evals: dict[str, Evaluation]
 ) -> dict[str, Any]:
     from hopper.initial_conditions import drop_states
     from hopper.integrate import record_every_for, simulate
@@ -1062,7 +1055,7 @@ def _commands(ctx: _Context, start: dict[str, Any], subset: bool) -> dict[str, s
 def _step_report(
     ctx: _Context,
     named: list[_Named],
-    starts: _Starts,
+    starts: StartSet,
     deps: dict[str, str],
     strobe: dict[str, Any],
     train_info: dict[str, Any],
@@ -1088,14 +1081,13 @@ def _step_report(
 def _write_report(
     ctx: _Context,
     named: list[_Named],
-    starts: _Starts,
+    starts: StartSet,
     strobe: dict[str, Any],
     train_info: dict[str, Any],
 ) -> dict[str, Any]:
     from hopper.analysis.pages import (
         Block,
         NamedController,
-        StartSet,
         criteria_rows,
         metric_rows,
         paired_dicts,
@@ -1111,7 +1103,6 @@ def _write_report(
         nc.label: load_evaluation(out / "evaluation" / f"{nc.label}_dt_half.npz") for nc in named
     }
     pairs = [(NamedController(nc.controller, nc.label), evals[nc.label]) for nc in named]
-    start_set = StartSet(starts.body_angle, starts.hip_angle, starts.states, starts.source)
     subset = starts.states.shape[0] < 10_000
     # The starts as files that `hopper evaluate --starts` reads, for the commands below.
     if subset:
@@ -1139,7 +1130,7 @@ def _write_report(
     write_evaluation(
         out / "evaluation",
         pairs,
-        start_set,
+        starts,
         {"controllers": summaries, "paired": paired, "starts": starts.source},
         extra_config={"command": "reproduce", "labels": list(LABELS)},
     )
@@ -1331,7 +1322,7 @@ def _write_report(
     return report
 
 
-def _starts_title(starts: _Starts) -> str:
+def _starts_title(starts: StartSet) -> str:
     src = starts.source
     n = starts.states.shape[0]
     sub = f"the first {n} of " if "subset" in src else ""
