@@ -64,6 +64,8 @@ from hopper.observe import observe_state
 from hopper.params import (
     GROUND_ANCHORED,
     LEG_FIXED_STOP,
+    N_PARAMS,
+    P_N_PUSHES,
     P_A_MAX,
     P_A_MIN,
     P_BG,
@@ -72,6 +74,7 @@ from hopper.params import (
     P_LEG_ARRANGEMENT,
     P_rs0,
 )
+from hopper.world import ground_height
 
 #: Integrators of :func:`hopper.integrate.simulate`.
 INTEGRATORS = ("rk4", "adaptive")
@@ -344,8 +347,9 @@ def _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):
 @njit(cache=True)
 def _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
     """The branches the state shows, as :func:`hopper.dynamics.state_derivative` reads them."""
-    md[MD_CONTACT] = 0 if x[1] >= 0.0 else 1
-    md[MD_PUSH] = 1 if ground_push(x[1], x[6], p) > 0.0 else 0
+    gap = x[1] - ground_height(x[0], p)
+    md[MD_CONTACT] = 0 if gap >= 0.0 else 1
+    md[MD_PUSH] = 1 if ground_push(gap, x[6], p) > 0.0 else 0
     md[MD_COMP] = 1 if leg_compressed(x[4], x[10], p) else 0
     md[MD_RDN] = 1 if x[9] < 0.0 else 0
     md[MD_RSHORT] = 1 if x[4] < p[P_rs0] else 0
@@ -362,7 +366,7 @@ def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
     if e == EV_GROUND:
         if md[MD_CONTACT] == 0:
             md[MD_CONTACT] = 1
-            md[MD_PUSH] = 1 if ground_push(x[1], x[6], p) > 0.0 else 0
+            md[MD_PUSH] = 1 if ground_push(x[1] - ground_height(x[0], p), x[6], p) > 0.0 else 0
             md[MD_RDN] = 1 if x[9] < 0.0 else 0
             md[MD_RSHORT] = 1 if x[4] < p[P_rs0] else 0
             if md[MD_PHASE] == FLIGHT:
@@ -544,9 +548,10 @@ def _first_crossing(
                 if v_a < 0.0 and v_b > 0.0:
                     s_m = _foot_min(x, h, Q, s_prev, s_i, xi)
                     _interpolate(x, h, Q, s_m, xi)
-                    if xi[1] <= -dead[e] and s_m < best_s:
+                    gap_m = xi[1] - ground_height(xi[0], p)
+                    if gap_m <= -dead[e] and s_m < best_s:
                         s = _root(
-                            e, x, h, Q, s_prev, g_prev, s_m, xi[1], tol_s, 0.0, md, kind, held,
+                            e, x, h, Q, s_prev, g_prev, s_m, gap_m, tol_s, 0.0, md, kind, held,
                             hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xi, xc,
                         )  # fmt: skip
                         if s < best_s:
@@ -563,9 +568,10 @@ def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, w
     """Every event function at ``x`` into ``g`` (N_EV,): positive while its branch holds (1.0:
     not watched now).  Returns the body clearance [m] and the shaped reward's integrand."""
     contact = md[MD_CONTACT] != 0
-    g[EV_GROUND] = -x[1] if contact else x[1]
+    gap = x[1] - ground_height(x[0], p)
+    g[EV_GROUND] = -gap if contact else gap
     if contact and p[P_GROUND_LAW] != GROUND_ANCHORED:
-        f = ground_push(x[1], x[6], p)
+        f = ground_push(gap, x[6], p)
         g[EV_PUSH] = f if md[MD_PUSH] != 0 else -f
     else:
         g[EV_PUSH] = 1.0
@@ -760,6 +766,13 @@ def _adaptive_one(
     next_rec = 1
     n_sample = 0
     next_sample = period if held else math.inf
+    # Pushes (model.md §11): time events at which x_ft_dot jumps by dv.
+    n_push = int(p[P_N_PUSHES])
+    i_push = 0
+    while i_push < n_push and p[N_PARAMS + 2 * i_push] <= 0.0:
+        x[5] += p[N_PARAMS + 2 * i_push + 1]
+        i_push += 1
+    next_push = p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf
     i_stop = 0
     n_stops = stops.shape[0]
     e_hard = EV_CLEAR + 1 if stop_clear else EV_CLEAR
@@ -775,7 +788,7 @@ def _adaptive_one(
     while t < horizon:
         while i_stop < n_stops - 1 and stops[i_stop] <= t:
             i_stop += 1
-        t_stop = min(stops[i_stop], next_sample)
+        t_stop = min(stops[i_stop], min(next_sample, next_push))
         wu[0] = 0
         for k in range(win_lo.shape[0]):
             if win_lo[k] <= t < win_hi[k] and t_upright[k] == math.inf:
@@ -1001,6 +1014,12 @@ def _adaptive_one(
             n_logged = _log(ev_t, ev_id, n_logged, t, hit)
             refresh = True
         if landing:
+            if t == next_push:
+                while i_push < n_push and p[N_PARAMS + 2 * i_push] <= t:
+                    x[5] += p[N_PARAMS + 2 * i_push + 1]
+                    i_push += 1
+                next_push = p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf
+                refresh = True
             if held and t == next_sample:
                 n_sample += 1
                 next_sample = (n_sample + 1) * period
@@ -1031,12 +1050,12 @@ def _adaptive_one(
 @njit(cache=True)
 def _run_row(b, inputs, outputs):  # type: ignore[no-untyped-def]
     """Simulate row ``b`` of a batch packed by :func:`run_adaptive`."""
-    (X0, kind, gains, W, widx, netspec, n_hidden, period, p, horizon, tol, rw, wt, win_lo,
-     win_hi, stops, stop_clear, record_dt) = inputs  # fmt: skip
+    (X0, kind, gains, W, widx, netspec, n_hidden, period, P, pidx, horizon, tol, rw, wt,
+     win_lo, win_hi, stops, stop_clear, record_dt) = inputs  # fmt: skip
     (traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright, steps,
      evals, ev_t, ev_id) = outputs  # fmt: skip
     r = _adaptive_one(
-        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, period, p, horizon, tol, rw, wt,
+        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, period, P[pidx[b]], horizon, tol, rw, wt,
         win_lo, win_hi, stops, stop_clear, record_dt, traj[b], x_final[b], t_upright[b],
         ev_t[b], ev_id[b],
     )  # fmt: skip
@@ -1069,6 +1088,7 @@ def run_adaptive(
     W: np.ndarray,
     widx: np.ndarray,
     params: np.ndarray,
+    plant_index: np.ndarray,
     *,
     period: float,
     horizon: float,
@@ -1084,6 +1104,9 @@ def run_adaptive(
     n_events: int = 0,
 ) -> dict[str, np.ndarray]:
     """Run a packed batch (``X0`` (B, 12)) through the event-locating kernel.
+
+    ``params`` (n, K) are packed plants and worlds (:func:`hopper.world.pack`), row
+    ``plant_index[b]`` for trajectory ``b``.
 
     ``windows`` are the upright horizons [s] (windows ``[T - window, T]``), ``n_rec`` the
     number of recorded samples at multiples of ``record_dt`` [s], ``n_events`` how many
@@ -1113,7 +1136,8 @@ def run_adaptive(
     }
     inputs = (
         X0, controller.kind, controller.gains_array(), W, widx, controller.netspec_array(),
-        controller.n_hidden, float(period), params, float(horizon), settings.to_array(),
+        controller.n_hidden, float(period), params, plant_index, float(horizon),
+        settings.to_array(),
         reward, watch, win_lo, win_hi, stops, bool(stop_clear), float(record_dt),
     )  # fmt: skip
     outputs = tuple(

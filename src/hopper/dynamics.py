@@ -7,7 +7,7 @@ objective, the Gymnasium environment, the tests' comparisons) calls :func:`state
 Symbols (SI units; paper's Figure 1; angles from vertical, positive towards +x)
 
 ==========  =================================================================
-x_ft, y_ft  foot position [m]; ground at y = 0, y up
+x_ft, y_ft  foot position [m]; ground at y = h(x) (0: flat, model.md §11), y up
 theta       absolute leg angle [rad]; e(theta) = (sin, cos) points foot -> hip
 phi         absolute body angle [rad]; body COM at hip + r2 e(phi)
 r           leg length foot -> hip [m]
@@ -53,6 +53,7 @@ from hopper.params import (
     P_rs0,
 )
 from hopper.state import N_STATE
+from hopper.world import ground_height
 
 
 @njit(cache=True)
@@ -98,30 +99,34 @@ def leg_force_in(r: float, r_dot: float, a: float, compressed: bool, p: np.ndarr
 def ground_force(
     x_ft: float, y_ft: float, x_ft_dot: float, y_ft_dot: float, x_td: float, p: np.ndarray
 ) -> tuple[float, float]:
-    """Ground force on the foot ``(F_x, F_y)`` [N] (model.md §3); zero while ``y_ft >= 0``.
+    """Ground force on the foot ``(F_x, F_y)`` [N] (model.md §3); zero while the foot is at or
+    above the ground, ``y_ft >= h(x_ft)`` (``h = 0`` on flat ground, model.md §11).
 
     Tedrake's law: a horizontal damper only (translation-invariant, the foot may slide) and a
     one-sided vertical spring-damper (the ground never pulls).  Anchored law (Raibert 1984): a 2-D
-    spring-damper anchored at the touchdown point ``x_td``.
+    spring-damper anchored at the touchdown point ``x_td``.  Both act on the penetration
+    ``y_ft - h(x_ft)``; the damper reads the foot's vertical velocity, as on flat ground.
     """
-    contact = not y_ft >= 0.0
-    pushing = ground_push(y_ft, y_ft_dot, p) > 0.0
-    return ground_force_in(x_ft, y_ft, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
+    gap = y_ft - ground_height(x_ft, p)
+    contact = not gap >= 0.0
+    pushing = ground_push(gap, y_ft_dot, p) > 0.0
+    return ground_force_in(x_ft, gap, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
 
 
 @njit(cache=True)
-def ground_push(y_ft: float, y_ft_dot: float, p: np.ndarray) -> float:
-    """The vertical spring-damper force ``-K_G y_ft - B_G y_ft_dot`` [N] (model.md §3).
+def ground_push(gap: float, y_ft_dot: float, p: np.ndarray) -> float:
+    """The vertical spring-damper force ``-K_G gap - B_G y_ft_dot`` [N] (model.md §3), with
+    ``gap = y_ft - h(x_ft)`` the foot's height above the ground (model.md §11).
 
     Tedrake's one-sided ground pushes only while it is positive.
     """
-    return -p[P_KG] * y_ft - p[P_BG] * y_ft_dot
+    return -p[P_KG] * gap - p[P_BG] * y_ft_dot
 
 
 @njit(cache=True)
 def ground_force_in(
     x_ft: float,
-    y_ft: float,
+    gap: float,
     x_ft_dot: float,
     y_ft_dot: float,
     x_td: float,
@@ -130,14 +135,15 @@ def ground_force_in(
     p: np.ndarray,
 ) -> tuple[float, float]:
     """Ground force ``(F_x, F_y)`` [N] on given branches: ``contact`` (else zero) and, for
-    Tedrake's one-sided law, ``pushing`` (else ``F_y = 0``); see :func:`ground_force`."""
+    Tedrake's one-sided law, ``pushing`` (else ``F_y = 0``); ``gap`` is the foot's height above
+    the ground ``y_ft - h(x_ft)`` [m]; see :func:`ground_force`."""
     if not contact:
         return 0.0, 0.0
     K_G = p[P_KG]
     B_G = p[P_BG]
     if p[P_GROUND_LAW] == GROUND_ANCHORED:
-        return -K_G * (x_ft - x_td) - B_G * x_ft_dot, -K_G * y_ft - B_G * y_ft_dot
-    f_y = ground_push(y_ft, y_ft_dot, p)
+        return -K_G * (x_ft - x_td) - B_G * x_ft_dot, -K_G * gap - B_G * y_ft_dot
+    f_y = ground_push(gap, y_ft_dot, p)
     return -B_G * x_ft_dot, f_y if pushing else 0.0
 
 
@@ -158,8 +164,9 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
         a_dot = 0.0
     else:
         a_dot = u1
-    contact = not x[1] >= 0.0
-    pushing = ground_push(x[1], x[6], p) > 0.0
+    gap = x[1] - ground_height(x[0], p)
+    contact = not gap >= 0.0
+    pushing = ground_push(gap, x[6], p) > 0.0
     compressed = leg_compressed(x[4], a, p)
     state_derivative_in(x, u0, a_dot, contact, pushing, compressed, p, out)
 
@@ -180,7 +187,7 @@ def state_derivative_in(
     :func:`state_derivative` reads the branches off the state; an event-locating integrator
     (:mod:`hopper.adaptive`) holds them fixed between events, so each step sees one smooth
     field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``contact``:
-    the ground acts (``y_ft < 0``); ``pushing``: Tedrake's one-sided vertical force is on;
+    the ground acts (``y_ft < h(x_ft)``); ``pushing``: Tedrake's one-sided vertical force is on;
     ``compressed``: the leg spring acts rather than the stop (model.md §1, §3).
     """
     M = p[P_M]
@@ -213,7 +220,8 @@ def state_derivative_in(
     cd = cp * ct + sp * st
 
     F_K = leg_force_in(r, r_dot, a, compressed, p)
-    F_x, F_y = ground_force_in(x_ft, y_ft, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
+    gap = y_ft - ground_height(x_ft, p)
+    F_x, F_y = ground_force_in(x_ft, gap, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
     tau = u0
 
     mu = M * r + m * r1

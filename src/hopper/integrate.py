@@ -31,8 +31,9 @@ from hopper.controllers import Controller
 from hopper.controllers.kernel import KIND_HELD, control, initial_mode, update_mode
 from hopper.dynamics import state_derivative
 from hopper.observe import observe_state, watch_upright
-from hopper.params import P_A_MAX, P_A_MIN, ModelParams
+from hopper.params import N_PARAMS, P_A_MAX, P_A_MIN, P_N_PUSHES, ModelParams
 from hopper.state import N_STATE
+from hopper.world import World, pack, pack_rows
 
 CAUSE_NONE = 0
 CAUSE_COM_BELOW_GROUND = 1
@@ -249,6 +250,11 @@ def _simulate_one(
     sixth = dt / 6.0
     n_rec = traj.shape[0]
     t_upright[:] = math.inf
+    # Pushes (model.md §11): (time, dv) pairs after the plant, applied at the first step
+    # boundary at or after their time.
+    n_push = int(p[P_N_PUSHES])
+    i_push = 0
+    push_step = _push_step(p, 0, dt) if n_push > 0 else n_steps + 1
 
     mode = initial_mode(kind, x, p)
     y_prev, g_prev, clear_min, c_prev, phi_w, vx = observe_state(x, p, gamma, d_height, d_hvel)
@@ -274,6 +280,12 @@ def _simulate_one(
     stage_kind = KIND_HELD if hold_steps > 0 else kind
     stage_w = held if hold_steps > 0 else w
     for i in range(n_steps):
+        if push_step <= i:
+            while i_push < n_push and push_step <= i:
+                x[5] += p[N_PARAMS + 2 * i_push + 1]
+                i_push += 1
+                push_step = _push_step(p, i_push, dt) if i_push < n_push else n_steps + 1
+            y_prev, g_prev, _, c_prev, phi_w, vx = observe_state(x, p, gamma, d_height, d_hvel)
         if hold_steps > 0 and i % hold_steps == 0:
             u0h, u1h = control(kind, x, mode, gains, w, netspec, n_hidden, p)
             held[0] = u0h
@@ -351,13 +363,20 @@ def _simulate_one(
 
 
 @njit(cache=True)
+def _push_step(p, k, dt):  # type: ignore[no-untyped-def]
+    """The step index at whose start push ``k`` acts: the first boundary at or after its time."""
+    return int(math.ceil(p[N_PARAMS + 2 * k] / dt - 1e-9))
+
+
+@njit(cache=True)
 def _run_row(b, inputs, outputs):  # type: ignore[no-untyped-def]
     """Simulate row ``b`` of a batch: ``inputs`` and ``outputs`` as packed by :func:`simulate`."""
-    (X0, kind, gains, W, widx, netspec, n_hidden, hold_steps, p, dt, n_steps, reward, watch,
-     win_lo, win_hi, stop_clear, record_every) = inputs  # fmt: skip
+    (X0, kind, gains, W, widx, netspec, n_hidden, hold_steps, P, pidx, dt, n_steps, reward,
+     watch, win_lo, win_hi, stop_clear, record_every) = inputs  # fmt: skip
     traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright = outputs
     t, c, s, cl, md, f, tc = _simulate_one(
-        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, hold_steps, p, dt, n_steps, reward,
+        X0[b], kind, gains, W[widx[b]], netspec, n_hidden, hold_steps, P[pidx[b]], dt, n_steps,
+        reward,
         watch, win_lo, win_hi, stop_clear, record_every, traj[b], x_final[b], t_upright[b],
     )  # fmt: skip
     t_fall[b] = t
@@ -407,7 +426,10 @@ def simulate(
     x0: np.ndarray,
     controller: Controller,
     *,
-    model: ModelParams | None = None,
+    model: ModelParams | Sequence[ModelParams] | None = None,
+    world: World | None = None,
+    packed: np.ndarray | None = None,
+    plant_index: np.ndarray | None = None,
     dt: float = 1e-4,
     horizon: float = 5.0,
     reward: RewardParams | None = None,
@@ -432,7 +454,13 @@ def simulate(
         positive (a sampled-data controller, e.g. :class:`hopper.controllers.MlpController`),
         its controls are computed every ``control_period`` and held in between; the period must
         be a whole number of steps of ``dt``.
-    model : plant parameters (default: the ``tedrake`` preset).
+    model : plant parameters (default: the ``tedrake`` preset), or a sequence of plants with
+        ``plant_index`` choosing each trajectory's (model.md §11 plant changes).
+    world : terrain and pushes (:class:`hopper.world.World`; default flat ground, no pushes).
+    packed : instead of ``model`` and ``world``, their packed vectors, ``(K,)`` or ``(n, K)``
+        (:func:`hopper.world.pack`, :func:`hopper.world.pack_rows`), for callers that step the
+        same worlds many times.
+    plant_index : (B,) row of ``model`` (or ``packed``) each trajectory sees, default 0.
     dt : RK4 step [s]; ``horizon`` : T [s], a whole number of steps.
     reward : shaping of the reward (paper §3).
     record_every : record every k-th state into ``trajectory`` (0: record nothing).
@@ -457,7 +485,6 @@ def simulate(
     -------
     :class:`SimulationResult`.
     """
-    model = model if model is not None else ModelParams()
     reward = reward if reward is not None else RewardParams()
     success = success if success is not None else SuccessParams()
     if stop_on not in STOP_ON:
@@ -484,6 +511,7 @@ def simulate(
     else:
         hold_steps = 0
     B = X0.shape[0]
+    P, pidx = _packed_plants(model, world, packed, plant_index, B)
     W = controller.weights_array()
     if weight_index is None:
         widx = np.zeros(B, dtype=np.int64)
@@ -506,7 +534,7 @@ def simulate(
         raise ValueError(f"integrator={integrator!r}; allowed: rk4, adaptive")
     if integrator == "adaptive":
         return _simulate_adaptive(
-            X0, controller, W, widx, model, reward, success, hs, stop_on, float(dt), n_steps,
+            X0, controller, W, widx, P, pidx, reward, success, hs, stop_on, float(dt), n_steps,
             int(record_every), n_rec, threads, period, single,
             _adaptive_settings(adaptive, rtol, atol, max_step),
         )  # fmt: skip
@@ -531,7 +559,8 @@ def simulate(
         controller.netspec_array(),
         controller.n_hidden,
         hold_steps,
-        model.to_array(),
+        P,
+        pidx,
         float(dt),
         n_steps,
         np.array([reward.gamma, reward.d_height, reward.d_hvel]),
@@ -567,6 +596,48 @@ def simulate(
     return result
 
 
+def _packed_plants(
+    model: ModelParams | Sequence[ModelParams] | None,
+    world: World | None,
+    packed: np.ndarray | None,
+    plant_index: np.ndarray | None,
+    B: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(P (n, K), pidx (B,))``: the packed plants and worlds and each trajectory's row."""
+    if packed is not None:
+        if model is not None or world is not None:
+            raise ValueError("give either packed or model/world, not both")
+        P = np.asarray(packed, dtype=np.float64)
+        if P.ndim == 1:
+            P = P[None, :]
+        if P.ndim != 2 or P.shape[1] < N_PARAMS:
+            raise ValueError(f"packed has shape {np.shape(packed)}; expected (K,) or (n, K), K >= "
+                             f"{N_PARAMS}")  # fmt: skip
+    else:
+        if world is not None and not isinstance(world, World):
+            raise TypeError("world must be a hopper.world.World")
+        if model is None:
+            models: Sequence[ModelParams] = (ModelParams(),)
+        elif isinstance(model, ModelParams):
+            models = (model,)
+        else:
+            models = tuple(model)
+            if not models or not all(isinstance(m, ModelParams) for m in models):
+                raise TypeError("model must be a ModelParams or a non-empty sequence of them")
+        rows = [pack(m, world) for m in models]
+        P = rows[0][None, :] if len(rows) == 1 else pack_rows(rows)
+    P = np.ascontiguousarray(P)
+    if plant_index is None:
+        pidx = np.zeros(B, dtype=np.int64)
+    else:
+        pidx = np.ascontiguousarray(np.asarray(plant_index, dtype=np.int64))
+        if pidx.shape != (B,):
+            raise ValueError(f"plant_index has shape {pidx.shape}; expected ({B},)")
+        if B and (pidx.min() < 0 or pidx.max() >= P.shape[0]):
+            raise ValueError(f"plant_index must lie in [0, {P.shape[0]}) (number of plants)")
+    return P, pidx
+
+
 def _adaptive_settings(
     settings: Any, rtol: float | None, atol: float | None, max_step: float | None
 ) -> Any:
@@ -586,7 +657,8 @@ def _simulate_adaptive(
     controller: Controller,
     W: np.ndarray,
     widx: np.ndarray,
-    model: ModelParams,
+    P: np.ndarray,
+    pidx: np.ndarray,
     reward: RewardParams,
     success: SuccessParams,
     hs: tuple[float, ...],
@@ -605,7 +677,7 @@ def _simulate_adaptive(
 
     horizon_f = n_steps * dt
     out = run_adaptive(
-        X0, controller, W, widx, model.to_array(), period=period, horizon=horizon_f,
+        X0, controller, W, widx, P, pidx, period=period, horizon=horizon_f,
         reward=np.array([reward.gamma, reward.d_height, reward.d_hvel]),
         watch=np.array([success.max_body_angle, success.max_com_speed]),
         windows=[horizon_steps(T, dt) * dt for T in hs], window=success.window,

@@ -37,7 +37,17 @@ P_GROUND_LAW = 13  # GROUND_TEDRAKE or GROUND_ANCHORED
 P_LEG_ARRANGEMENT = 14  # LEG_SERIES or LEG_FIXED_STOP
 P_A_MIN = 15  # actuator lower limit [m]
 P_A_MAX = 16  # actuator upper limit [m]
-N_PARAMS = 17
+# The world around the plant (:mod:`hopper.world`, model.md §11); all zero for the nominal
+# flat ground without pushes, which is what :meth:`ModelParams.to_array` packs.
+P_TERRAIN = 17  # TERRAIN_FLAT or TERRAIN_STEPS
+P_TERRAIN_WIDTH = 18  # cell width W [m]
+P_TERRAIN_EDGE = 19  # width E of the ramp between cells [m]
+P_TERRAIN_OFFSET = 20  # index of the first cell height in the packed vector
+P_N_PUSHES = 21  # number of pushes; (time [s], dv [m/s]) pairs follow at N_PARAMS
+N_PARAMS = 22
+
+TERRAIN_FLAT = 0.0
+TERRAIN_STEPS = 1.0
 
 GROUND_TEDRAKE = 0.0
 GROUND_ANCHORED = 1.0

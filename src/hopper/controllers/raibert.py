@@ -25,12 +25,14 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.params import P_rs0
+from hopper.world import ground_height
 from hopper.state import (
     PHI,
     PHI_DOT,
     R_DOT,
     THETA,
     THETA_DOT,
+    X_FT,
     Y_FT,
     R,
     body_com_x_velocity,
@@ -118,8 +120,11 @@ class RaibertGains:
 
 @njit(cache=True)
 def autonomous_phase(x: np.ndarray, p: np.ndarray) -> int:
-    """Phase read off the state (paper §5.1): FLIGHT, COMPRESSION, THRUST or OTHER."""
-    if x[Y_FT] > 0.0:
+    """Phase read off the state (paper §5.1): FLIGHT, COMPRESSION, THRUST or OTHER.
+
+    Flight is ``y_ft > h(x_ft)``: the foot above the ground under it (model.md §11).
+    """
+    if x[Y_FT] > ground_height(x[X_FT], p):
         return FLIGHT
     if x[R_DOT] < 0.0:
         return COMPRESSION
@@ -136,11 +141,12 @@ def next_mode(mode: int, x: np.ndarray, p: np.ndarray) -> int:
     (``r_dot >= 0``); THRUST -> OTHER at full extension (``r >= r_s0``); any stance mode ->
     FLIGHT at lift-off (``y_ft > 0``).
     """
+    h = ground_height(x[X_FT], p)
     if mode == FLIGHT:
-        if x[Y_FT] <= 0.0:
+        if x[Y_FT] <= h:
             return COMPRESSION
         return FLIGHT
-    if x[Y_FT] > 0.0:
+    if x[Y_FT] > h:
         return FLIGHT
     if mode == COMPRESSION and x[R_DOT] >= 0.0:
         return THRUST

@@ -123,7 +123,8 @@ class PPOSettings:
         default="",
         metadata={
             "doc": "start of the actor: '' (random), 'raibert' (behaviour cloning of the held "
-            "Raibert controller, paper §5.1), or an MLP weight file / shipped name"
+            "Raibert controller, paper §5.1), an MLP weight file / shipped name (actor only), or "
+            "a Stable-Baselines3 policy .zip (actor and critic)"
         },
     )
     bc_starts: int = field(default=2000, metadata={"doc": "drops demonstrated for 'raibert'"})
@@ -435,6 +436,24 @@ def _warm_start(model: Any, settings: PPOSettings, cfg: Any, spec: Any) -> dict[
             "epochs": settings.bc_epochs,
             "action_rmse": rmse,
         }
+    if settings.warm_start.endswith(".zip"):
+        # A whole Stable-Baselines3 policy (actor, critic and action noise), e.g. the
+        # ``policy.zip`` of an earlier run: fine-tuning keeps its value function, so the first
+        # updates are not driven by an untrained critic.
+        from stable_baselines3 import PPO
+
+        source = Path(settings.warm_start)
+        if not source.is_file():
+            raise ValueError(f"warm_start={settings.warm_start!r}: no such policy file")
+        donor = PPO.load(source, device="cpu")
+        try:
+            model.policy.load_state_dict(donor.policy.state_dict())
+        except RuntimeError as exc:
+            raise ValueError(
+                f"warm_start={settings.warm_start!r} does not match net_arch="
+                f"{list(settings.net_arch)}: {str(exc).splitlines()[0]}"
+            ) from exc
+        return {"kind": "policy and value copied from a Stable-Baselines3 file", "file": str(source)}
     from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
 
     path = (
