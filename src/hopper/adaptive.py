@@ -65,13 +65,13 @@ from hopper.params import (
     GROUND_ANCHORED,
     LEG_FIXED_STOP,
     N_PARAMS,
-    P_N_PUSHES,
     P_A_MAX,
     P_A_MIN,
     P_BG,
     P_GROUND_LAW,
     P_KG,
     P_LEG_ARRANGEMENT,
+    P_N_PUSHES,
     P_rs0,
 )
 from hopper.world import ground_height

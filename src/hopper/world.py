@@ -157,7 +157,9 @@ class StepTerrain:
 
     def spec(self) -> str:
         """The ``--terrain`` text that gives this terrain."""
-        return f"steps:height={self.height:g},width={self.width:g},seed={self.seed},edge={self.edge:g}"
+        return (
+            f"steps:height={self.height:g},width={self.width:g},seed={self.seed},edge={self.edge:g}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": "steps", **dataclasses.asdict(self)}

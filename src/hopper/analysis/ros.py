@@ -47,6 +47,7 @@ from hopper.integrate import (
 )
 from hopper.params import ModelParams
 from hopper.state import N_STATE
+from hopper.world import FLAT, World
 
 #: Starts per chunk between progress updates.
 DEFAULT_CHUNK = 500
@@ -153,6 +154,8 @@ class Evaluation:
     #: The integrator and its settings (``{"integrator": "rk4", "dt": ...}`` or the adaptive
     #: tolerances), as recorded in the configuration of every output.
     numerics: dict[str, Any] | None = None
+    #: The terrain and pushes (:meth:`hopper.world.World.to_dict`); None: flat, no pushes.
+    world: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.criterion not in CRITERIA:
@@ -347,6 +350,7 @@ class Evaluation:
                 },
                 "controller": self.controller,
                 "model": self.model,
+                "world": self.world or FLAT.to_dict(),
                 "states_sha256": self.states_sha256,
                 "threads": self.threads,
                 "wall_time_s": self.wall_time,
@@ -476,6 +480,7 @@ def evaluate_controller(
     states: np.ndarray,
     *,
     model: ModelParams | None = None,
+    world: World | None = None,
     dt: float = 1e-4,
     horizons: Sequence[float] = (5.0,),
     threads: int = 0,
@@ -498,6 +503,7 @@ def evaluate_controller(
     controller : the controller (one weight vector for a network).
     states : (n, 12) initial states.
     model : plant parameters (default: the ``tedrake`` preset).
+    world : terrain and pushes (model.md §11; default flat ground, no pushes).
     dt : RK4 step [s]; every horizon must be a whole number of steps.
     horizons : horizons T [s]; the first is the headline, the longest is simulated once.
     threads : 0 uses every core, 1 runs serially (results are bit-identical).
@@ -538,6 +544,8 @@ def evaluate_controller(
 
     sim = simulator if simulator is not None else simulate
     start = time.perf_counter()
+    if world is not None and not world.nominal:
+        extra = {**extra, "world": world}
     run = _simulate_chunked(
         X, controller, model=model, dt=dt, horizon=t_max, horizons=hs, threads=threads,
         chunk_size=chunk_size, progress=progress, simulator=sim, success=success, numerics=extra,
@@ -557,12 +565,13 @@ def evaluate_controller(
     t_half = fell_half = success_half = None
     if dt_check:
         half_extra = dict(extra)
-        if extra:
+        adaptive = numerics.get("integrator") == "adaptive"
+        if adaptive:
             # The adaptive check: the error tolerances a factor 2^5 tighter (one halving of a
             # fifth-order step).
             half_extra.update(rtol=numerics["rtol"] / 32, atol=numerics["atol"] / 32)
         half = _simulate_chunked(
-            X, controller, model=model, dt=dt if extra else dt / 2, horizon=t_max, horizons=hs,
+            X, controller, model=model, dt=dt if adaptive else dt / 2, horizon=t_max, horizons=hs,
             threads=threads, chunk_size=chunk_size, progress=progress, simulator=sim,
             success=success, numerics=half_extra,
         )  # fmt: skip
@@ -593,6 +602,7 @@ def evaluate_controller(
         t_upright=np.ascontiguousarray(run["t_upright"].T),
         revolutions=(run["phi_end"] - X[:, 3]) / (2.0 * math.pi),
         numerics=numerics,
+        world=None if world is None or world.nominal else world.to_dict(),
     )
 
 

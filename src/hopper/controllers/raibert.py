@@ -25,7 +25,6 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.params import P_rs0
-from hopper.world import ground_height
 from hopper.state import (
     PHI,
     PHI_DOT,
@@ -39,6 +38,7 @@ from hopper.state import (
     com_velocity,
     wrap_angle,
 )
+from hopper.world import ground_height
 
 # Phases / modes (shared by the autonomous classification and the state machine).
 FLIGHT = 0

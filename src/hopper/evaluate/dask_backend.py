@@ -50,6 +50,7 @@ from hopper.evaluate.backends import _BackendBase, plan_chunks
 from hopper.integrate import RewardParams, SimulationResult, SuccessParams, simulate
 from hopper.objective import ObjectiveConfig, Task, reward_matrix
 from hopper.params import ModelParams
+from hopper.world import World
 
 __all__ = ["DEFAULT_PORT", "ClusterError", "DaskBackend"]
 
@@ -500,6 +501,7 @@ class DaskBackend(_BackendBase):
         upright_horizons: Sequence[float] | None = None,
         success: SuccessParams | None = None,
         stop_on: str = "com",
+        world: World | None = None,
     ) -> SimulationResult:
         """:func:`hopper.integrate.simulate` with the starts spread over the cluster.
 
@@ -533,6 +535,7 @@ class DaskBackend(_BackendBase):
             "upright_horizons": upright_horizons,
             "success": success,
             "stop_on": stop_on,
+            "world": world,
         }
         if B == 0 or single:
             return simulate(x0, controller, weight_index=weight_index, threads=1, **options)

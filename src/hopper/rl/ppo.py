@@ -453,7 +453,8 @@ def _warm_start(model: Any, settings: PPOSettings, cfg: Any, spec: Any) -> dict[
                 f"warm_start={settings.warm_start!r} does not match net_arch="
                 f"{list(settings.net_arch)}: {str(exc).splitlines()[0]}"
             ) from exc
-        return {"kind": "policy and value copied from a Stable-Baselines3 file", "file": str(source)}
+        kind = "policy and value copied from a Stable-Baselines3 file"
+        return {"kind": kind, "file": str(source)}
     from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
 
     path = (
