@@ -45,10 +45,44 @@ def leg_force(r: float, r_dot: float, a: float, params: Any) -> float:
     raise ValueError(f"leg_arrangement={params.leg_arrangement!r}")
 
 
+def step_terrain(height: float, width: float, seed: int, edge: float = 0.02) -> Any:
+    """h(x) of model.md §11's ``steps:height=H,width=W,seed=S,edge=E``, literally: cells
+    [kW, (k+1)W) for k in [-10000, 9999], h_k = H (2u - 1) with u =
+    default_rng(S).random(20000) indexed k + 10000, h_-1 = h_0 = 0, flat 0 beyond, a linear
+    ramp of width E centred on every boundary between neighbouring cells."""
+    u = np.random.default_rng(seed).random(20000)
+
+    def cell(k: int) -> float:
+        if k in (-1, 0) or not -10000 <= k <= 9999:
+            return 0.0
+        return float(height * (2 * u[k + 10000] - 1))
+
+    def h(x: float) -> float:
+        k_near = round(x / width)  # the nearest boundary is at k_near W
+        b = k_near * width
+        if abs(x - b) < edge / 2:
+            left, right = cell(k_near - 1), cell(k_near)
+            return left + (right - left) * (x - (b - edge / 2)) / edge
+        return cell(math.floor(x / width))
+
+    return h
+
+
 def ground_force(
-    x_ft: float, y_ft: float, x_ft_dot: float, y_ft_dot: float, x_td: float, params: Any
+    x_ft: float,
+    y_ft: float,
+    x_ft_dot: float,
+    y_ft_dot: float,
+    x_td: float,
+    params: Any,
+    ground: Any = None,
 ) -> tuple[float, float]:
-    """(F_x, F_y) [N] on the foot (model.md §3); zero unless ``y_ft < 0``."""
+    """(F_x, F_y) [N] on the foot (model.md §3); zero unless ``y_ft < h(x_ft)``.
+
+    ``ground`` is h(x) (model.md §11; None: flat, h = 0); the law acts on the penetration.
+    """
+    if ground is not None:
+        y_ft = y_ft - ground(x_ft)
     if not y_ft < 0:
         return 0.0, 0.0
     K_G, B_G = params.K_G, params.B_G
@@ -104,13 +138,16 @@ def rhs_vector(
     return np.array([f1, f2, f3, f4, f5])
 
 
-def derivative(x: np.ndarray, u0: float, u1: float, params: Any) -> np.ndarray:
-    """dx/dt of one 12-value state under controls ``(u0 = tau, u1 = a_dot)`` (model.md §1-§3)."""
+def derivative(
+    x: np.ndarray, u0: float, u1: float, params: Any, ground: Any = None
+) -> np.ndarray:
+    """dx/dt of one 12-value state under controls ``(u0 = tau, u1 = a_dot)`` (model.md §1-§3),
+    over the ground ``h(x)`` (model.md §11; None: flat)."""
     x = np.asarray(x, dtype=np.float64)
     q, qd = x[0:5], x[5:10]
     a, x_td = x[A], x[X_TD]
     F_K = leg_force(x[R], x[R_DOT], a, params)
-    F_x, F_y = ground_force(x[X_FT], x[Y_FT], x[X_FT_DOT], x[Y_FT_DOT], x_td, params)
+    F_x, F_y = ground_force(x[X_FT], x[Y_FT], x[X_FT_DOT], x[Y_FT_DOT], x_td, params, ground)
     qdd = np.linalg.solve(mass_matrix(q, params), rhs_vector(q, qd, u0, F_K, F_x, F_y, params))
     out = np.empty(12)
     out[0:5] = qd
@@ -120,8 +157,9 @@ def derivative(x: np.ndarray, u0: float, u1: float, params: Any) -> np.ndarray:
         out[A] = 0.0
     else:
         out[A] = u1
-    # x_td follows the foot while y_ft >= 0 and stays put in contact (§1).
-    out[X_TD] = x[X_FT_DOT] if x[Y_FT] >= 0 else 0.0
+    # x_td follows the foot while it is off the ground and stays put in contact (§1).
+    h = 0.0 if ground is None else ground(x[X_FT])
+    out[X_TD] = x[X_FT_DOT] if x[Y_FT] >= h else 0.0
     return out
 
 

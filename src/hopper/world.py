@@ -104,9 +104,9 @@ def _heights(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
 def ground_heights(x: np.ndarray | float, packed: np.ndarray) -> np.ndarray:
     """``h(x)`` [m] for an array of positions ``x`` [m] (any shape) under a packed world."""
-    xs = np.ascontiguousarray(np.asarray(x, dtype=np.float64))
+    xs = np.asarray(x, dtype=np.float64)
     out = np.empty(xs.size)
-    _heights(xs.reshape(-1), np.asarray(packed, dtype=np.float64), out)
+    _heights(np.ascontiguousarray(xs.reshape(-1)), np.asarray(packed, dtype=np.float64), out)
     return out.reshape(xs.shape)
 
 
