@@ -64,6 +64,7 @@ from gymnasium import spaces
 
 from hopper.controllers import HeldControls, NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
+from hopper.gym.randomize import EpisodeWorld, Randomization
 from hopper.initial_conditions import drop_states, sample_angles
 from hopper.integrate import (
     CAUSE_NAMES,
@@ -74,9 +75,10 @@ from hopper.integrate import (
     horizon_steps,
     simulate,
 )
-from hopper.params import ModelParams
+from hopper.params import N_PARAMS, ModelParams
 from hopper.params import preset as preset_params
 from hopper.state import N_STATE
+from hopper.world import FLAT, N_CELLS, World, pack
 
 __all__ = [
     "OBSERVATION_HIGH",
@@ -138,6 +140,10 @@ class HopperEnvConfig:
     upright_bonus : extra reward per second of a control step spent inside the ``upright``
         bounds (0: the paper's reward alone).
     success : thresholds of the ``upright`` criterion (metric.md §2).
+    world : terrain and pushes of every episode (model.md §11; pushes at whole control steps).
+    randomize : a new plant, terrain and push for every episode (domain randomisation), drawn
+        from the episode's generator around the base plant and ``world``'s terrain; ``None``:
+        off.
     """
 
     control_dt: float = field(default=1e-3, metadata={"unit": "s"})
@@ -157,6 +163,8 @@ class HopperEnvConfig:
         default=0.0, metadata={"unit": "1/s of upright time", "doc": "reward for being upright"}
     )
     success: SuccessParams = field(default_factory=SuccessParams)
+    world: World = FLAT
+    randomize: Randomization | None = None
 
     @classmethod
     def from_options(cls, *, reward: RewardParams | None = None, **options: Any) -> HopperEnvConfig:
@@ -172,6 +180,10 @@ class HopperEnvConfig:
             raise TypeError(f"reward={self.reward!r} must be a hopper.integrate.RewardParams")
         if not isinstance(self.success, SuccessParams):
             raise TypeError(f"success={self.success!r} must be a hopper.integrate.SuccessParams")
+        if not isinstance(self.world, World):
+            raise TypeError(f"world={self.world!r} must be a hopper.world.World")
+        if self.randomize is not None and not isinstance(self.randomize, Randomization):
+            raise TypeError(f"randomize={self.randomize!r} must be a Randomization or None")
         if self.terminate_on not in STOP_ON:
             raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
         b = self.upright_bonus
@@ -204,6 +216,14 @@ class HopperEnvConfig:
                     f"{name}={getattr(self, name)!r} must be (low, high), finite, low < high"
                 )
             object.__setattr__(self, name, v)
+        for q in self.world.pushes:
+            try:
+                horizon_steps(q.time, self.control_dt)
+            except ValueError:
+                raise ValueError(
+                    f"push at {q.time!r} s must be at a whole number of control_dt="
+                    f"{self.control_dt!r} steps"
+                ) from None
 
     @property
     def resolved_model(self) -> ModelParams:
@@ -255,6 +275,8 @@ class HopperEnvConfig:
             "terminate_on": self.terminate_on,
             "upright_bonus": self.upright_bonus,
             "success": self.success.to_dict(),
+            "world": self.world.to_dict(),
+            "randomize": None if self.randomize is None else self.randomize.to_dict(),
             "observation": list(OBSERVATION_NAMES),
         }
 
@@ -294,6 +316,24 @@ def start_from_options(
         ph, al = sample_angles(1, rng)
         phi, alpha = float(ph[0]), float(al[0])
     return drop_states(phi, alpha, model), phi, alpha
+
+
+def draw_episode(
+    config: HopperEnvConfig,
+    options: Mapping[str, Any] | None,
+    rng: np.random.Generator,
+    model: ModelParams,
+) -> tuple[np.ndarray, float, float, EpisodeWorld | None]:
+    """An episode's start ``(x0, body_angle, hip_angle)`` and, under ``config.randomize``, its
+    world (drawn first, so that the drop start is computed for the episode's own plant)."""
+    episode = None
+    if config.randomize is not None and config.randomize.active:
+        episode = config.randomize.draw(rng, model, config.control_dt)
+        if episode.terrain is None and config.world.terrain is not None:
+            episode = dataclasses.replace(episode, terrain=config.world.terrain)
+        model = episode.model
+    x0, phi, alpha = start_from_options(options, rng, model)
+    return x0, phi, alpha, episode
 
 
 class HopperBatch:
@@ -340,6 +380,23 @@ class HopperBatch:
         self.t_clear = np.full(self.n, np.inf)
         self.t_not_upright = np.full(self.n, -np.inf)
         self.simulated_time = 0.0
+        # Each row's packed plant and terrain (model.md §11), and its pushes as control-step
+        # indices; rows change them at set_starts under domain randomisation.
+        rnd = config.randomize
+        terrain_rows = config.world.terrain is not None or (rnd is not None and rnd.uses_terrain)
+        base = pack(self.model, World(terrain=config.world.terrain))
+        self._packed = np.zeros((self.n, N_PARAMS + (N_CELLS if terrain_rows else 0)))
+        self._packed[:, : base.size] = base
+        self._base_row = self._packed[0].copy()
+        n_push = max(len(config.world.pushes), 1 if rnd is not None and rnd.push_probability else 0)
+        self._fixed_pushes = [
+            (horizon_steps(q.time, config.control_dt), q.dv) for q in config.world.pushes
+        ]
+        self._push_step = np.full((self.n, n_push), -1, dtype=np.int64)
+        self._push_dv = np.zeros((self.n, n_push))
+        for j, (k, dv) in enumerate(self._fixed_pushes):
+            self._push_step[:, j] = k
+            self._push_dv[:, j] = dv
 
     def _rows(self, rows: np.ndarray | None) -> np.ndarray:
         if rows is None:
@@ -354,12 +411,24 @@ class HopperBatch:
             raise ValueError(f"rows must lie in [0, {self.n})")
         return r
 
-    def set_starts(self, rows: np.ndarray | None, states: np.ndarray) -> None:
-        """Begin new episodes in ``rows`` (default all) from ``states`` (k, 12)."""
+    def set_starts(
+        self,
+        rows: np.ndarray | None,
+        states: np.ndarray,
+        worlds: list[EpisodeWorld | None] | None = None,
+    ) -> None:
+        """Begin new episodes in ``rows`` (default all) from ``states`` (k, 12), each in its
+        world (``worlds``, from :func:`draw_episode`; ``None``: the configured plant and world).
+        """
         r = self._rows(rows)
         x = np.asarray(states, dtype=np.float64).reshape(r.size, N_STATE)
         if not np.all(np.isfinite(x)):
             raise ValueError("start states must be finite")
+        if worlds is not None:
+            if len(worlds) != r.size:
+                raise ValueError(f"worlds has {len(worlds)} entries; expected {r.size}")
+            for i, ew in zip(r, worlds, strict=True):
+                self._set_world(int(i), ew)
         self.states[r] = x
         self.steps[r] = 0
         self.done[r] = False
@@ -368,6 +437,30 @@ class HopperBatch:
         self.min_body_height[r] = np.inf
         self.t_clear[r] = np.inf
         self.t_not_upright[r] = -np.inf
+
+    def _set_world(self, i: int, episode: EpisodeWorld | None) -> None:
+        if episode is None:
+            self._packed[i] = self._base_row
+            pushes = self._fixed_pushes
+        else:
+            row = pack(episode.model, World(terrain=episode.terrain))
+            if row.size > self._packed.shape[1]:
+                raise ValueError("an episode on terrain needs a batch configured for terrain")
+            self._packed[i, : row.size] = row
+            self._packed[i, row.size :] = 0.0
+            pushes = [(horizon_steps(q.time, self.config.control_dt), q.dv) for q in episode.pushes]
+        if len(pushes) > self._push_step.shape[1]:
+            raise ValueError(f"{len(pushes)} pushes in one episode; the batch holds "
+                             f"{self._push_step.shape[1]}")  # fmt: skip
+        self._push_step[i] = -1
+        self._push_dv[i] = 0.0
+        for j, (k, dv) in enumerate(pushes):
+            self._push_step[i, j] = k
+            self._push_dv[i, j] = dv
+
+    def plant(self, row: int) -> np.ndarray:
+        """The packed plant and terrain row ``row`` steps in (a copy)."""
+        return self._packed[int(row)].copy()
 
     def upright(self, rows: np.ndarray | None = None) -> np.ndarray:
         """Whether the episodes of ``rows`` (default all) meet ``upright`` at their current time.
@@ -414,10 +507,16 @@ class HopperBatch:
         if self.done[sel].any():
             bad = np.arange(self.n)[sel][self.done[sel]]
             raise ValueError(f"rows {bad.tolist()} have finished their episode; reset them first")
+        if self._push_step.shape[1]:
+            # Pushes (model.md §11) act at the start of their control step.
+            hit = self._push_step[sel] == self.steps[sel][:, None]
+            if hit.any():
+                self.states[sel, 5] += np.where(hit, self._push_dv[sel], 0.0).sum(axis=1)
         res = simulate(
             self.states[sel],
             HeldControls(U),
-            model=self.model,
+            packed=self._packed,
+            plant_index=self._widx[:k] if isinstance(sel, slice) else sel,
             dt=cfg.sim_dt,
             horizon=cfg.control_dt,
             reward=cfg.reward,
@@ -526,8 +625,10 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
         ``{"state": x0 (12,)}``; see :func:`start_from_options`.
         """
         super().reset(seed=seed)
-        x0, phi, alpha = start_from_options(options, self.np_random, self._batch.model)
-        self._batch.set_starts(None, x0[None, :])
+        x0, phi, alpha, episode = draw_episode(
+            self.config, options, self.np_random, self._batch.model
+        )
+        self._batch.set_starts(None, x0[None, :], None if episode is None else [episode])
         info = self._info()
         info.update(body_angle=phi, hip_angle=alpha)
         return self._batch.observe()[0], info

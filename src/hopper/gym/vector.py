@@ -38,8 +38,9 @@ from hopper.gym.env import (
     OBSERVATION_LOW,
     HopperBatch,
     HopperEnvConfig,
-    start_from_options,
+    draw_episode,
 )
+from hopper.gym.randomize import EpisodeWorld
 from hopper.integrate import CAUSE_NAMES, RewardParams
 from hopper.params import ModelParams
 from hopper.state import N_STATE
@@ -61,12 +62,12 @@ class _RowStarts:
                 self.rngs[i] = seeding.np_random(int(s))[0]
 
     def draw(
-        self, i: int, options: Mapping[str, Any] | None, model: ModelParams
-    ) -> tuple[np.ndarray, float, float]:
+        self, i: int, options: Mapping[str, Any] | None, config: HopperEnvConfig, model: ModelParams
+    ) -> tuple[np.ndarray, float, float, EpisodeWorld | None]:
         rng = self.rngs[i]
         if rng is None:
             rng = self.rngs[i] = seeding.np_random()[0]
-        return start_from_options(options, rng, model)
+        return draw_episode(config, options, rng, model)
 
 
 def _seed_list(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
@@ -182,11 +183,13 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
     ) -> tuple[np.ndarray, np.ndarray]:
         X = np.empty((rows.size, N_STATE))
         angles = np.empty((rows.size, 2))
+        worlds: list[EpisodeWorld | None] = []
         for j, i in enumerate(rows):
-            X[j], angles[j, 0], angles[j, 1] = self._starts.draw(
-                int(i), options[j], self._batch.model
+            X[j], angles[j, 0], angles[j, 1], ew = self._starts.draw(
+                int(i), options[j], self.config, self._batch.model
             )
-        self._batch.set_starts(rows, X)
+            worlds.append(ew)
+        self._batch.set_starts(rows, X, worlds)
         self._needs_reset[rows] = False
         return X, angles
 
@@ -438,9 +441,13 @@ def _sb3_vec_env_class() -> type:
 
         def _reset_rows(self, rows: np.ndarray) -> None:
             X = np.empty((rows.size, N_STATE))
+            worlds: list[EpisodeWorld | None] = []
             for j, i in enumerate(rows):
-                X[j] = self._starts.draw(int(i), self._options[int(i)] or None, self.batch.model)[0]
-            self.batch.set_starts(rows, X)
+                X[j], _, _, ew = self._starts.draw(
+                    int(i), self._options[int(i)] or None, self.config, self.batch.model
+                )
+                worlds.append(ew)
+            self.batch.set_starts(rows, X, worlds)
 
         def reset(self) -> np.ndarray:
             self._starts.seed(self._seeds)

@@ -127,6 +127,21 @@ class PPOSettings:
             "a Stable-Baselines3 policy .zip (actor and critic)"
         },
     )
+    dr_plant: float = field(
+        default=0.0,
+        metadata={"doc": "domain randomisation: each of M, m, J, J1, K_L, K_G, B_G, B_L2 scaled "
+                  "by U[1 - f, 1 + f] per episode (0: the nominal plant)"},
+    )  # fmt: skip
+    dr_terrain: float = field(
+        default=0.0, metadata={"doc": "share of episodes on random steps (model.md §11)"}
+    )
+    dr_terrain_height: float = field(
+        default=0.08, metadata={"unit": "m", "doc": "step height H ~ U[0, dr_terrain_height]"}
+    )
+    dr_push: float = field(default=0.0, metadata={"doc": "share of episodes pushed once"})
+    dr_push_dv: float = field(
+        default=1.0, metadata={"unit": "m/s", "doc": "push |dv| ~ U[0, dr_push_dv] at U[1, 4] s"}
+    )
     bc_starts: int = field(default=2000, metadata={"doc": "drops demonstrated for 'raibert'"})
     bc_epochs: int = field(default=30, metadata={"doc": "epochs of behaviour cloning"})
 
@@ -170,6 +185,13 @@ class PPOSettings:
         if self.terminate_on not in STOP_ON:
             raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
         _finite("upright_bonus", self.upright_bonus, low=0.0)
+        for name, hi in (("dr_plant", 0.9), ("dr_terrain", 1.0), ("dr_push", 1.0)):
+            v = getattr(self, name)
+            _finite(name, v, low=0.0)
+            if v > hi:
+                raise ValueError(f"{name}={v!r} must lie in [0, {hi}]")
+        _finite("dr_terrain_height", self.dr_terrain_height, low=0.0)
+        _finite("dr_push_dv", self.dr_push_dv, low=0.0)
         if not isinstance(self.warm_start, str):
             raise ValueError(f"warm_start={self.warm_start!r} must be '', 'raibert' or a file")
         arch = tuple(self.net_arch)
@@ -234,7 +256,22 @@ def _env_config(settings: PPOSettings) -> Any:
         preset=settings.preset,
         terminate_on=settings.terminate_on,
         upright_bonus=settings.upright_bonus,
+        randomize=randomization(settings),
     )
+
+
+def randomization(settings: PPOSettings) -> Any:
+    """The episodes' domain randomisation of ``settings`` (None when every ``dr_*`` is off)."""
+    from hopper.gym.randomize import Randomization
+
+    r = Randomization(
+        plant_fraction=settings.dr_plant,
+        terrain_probability=settings.dr_terrain,
+        terrain_height=settings.dr_terrain_height,
+        push_probability=settings.dr_push,
+        push_dv=settings.dr_push_dv,
+    )
+    return r if r.active else None
 
 
 def _versions() -> dict[str, str]:
