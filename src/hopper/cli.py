@@ -21,6 +21,7 @@ COMMANDS = (
     "train",
     "reproduce",
     "ceiling",
+    "robustness",
     "export",
     "view",
 )
