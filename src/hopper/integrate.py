@@ -513,14 +513,7 @@ def simulate(
     B = X0.shape[0]
     P, pidx = _packed_plants(model, world, packed, plant_index, B)
     W = controller.weights_array()
-    if weight_index is None:
-        widx = np.zeros(B, dtype=np.int64)
-    else:
-        widx = np.ascontiguousarray(np.asarray(weight_index, dtype=np.int64))
-        if widx.shape != (B,):
-            raise ValueError(f"weight_index has shape {widx.shape}; expected ({B},)")
-        if B and (widx.min() < 0 or widx.max() >= W.shape[0]):
-            raise ValueError(f"weight_index must lie in [0, {W.shape[0]}) (population size)")
+    widx = _row_index("weight_index", weight_index, B, W.shape[0], "population size")
     hs = (float(horizon),) if upright_horizons is None else tuple(map(float, upright_horizons))
     win_hi = np.array([horizon_steps(T, dt) for T in hs], dtype=np.int64)
     if win_hi.size and win_hi.max() > n_steps:
@@ -627,15 +620,19 @@ def _packed_plants(
         rows = [pack(m, world) for m in models]
         P = rows[0][None, :] if len(rows) == 1 else pack_rows(rows)
     P = np.ascontiguousarray(P)
-    if plant_index is None:
-        pidx = np.zeros(B, dtype=np.int64)
-    else:
-        pidx = np.ascontiguousarray(np.asarray(plant_index, dtype=np.int64))
-        if pidx.shape != (B,):
-            raise ValueError(f"plant_index has shape {pidx.shape}; expected ({B},)")
-        if B and (pidx.min() < 0 or pidx.max() >= P.shape[0]):
-            raise ValueError(f"plant_index must lie in [0, {P.shape[0]}) (number of plants)")
-    return P, pidx
+    return P, _row_index("plant_index", plant_index, B, P.shape[0], "number of plants")
+
+
+def _row_index(name: str, index: np.ndarray | None, B: int, n: int, what: str) -> np.ndarray:
+    """(B,) int64 rows into a table of ``n`` (default all 0), checked."""
+    if index is None:
+        return np.zeros(B, dtype=np.int64)
+    idx = np.ascontiguousarray(np.asarray(index, dtype=np.int64))
+    if idx.shape != (B,):
+        raise ValueError(f"{name} has shape {idx.shape}; expected ({B},)")
+    if B and (idx.min() < 0 or idx.max() >= n):
+        raise ValueError(f"{name} must lie in [0, {n}) ({what})")
+    return idx
 
 
 def _adaptive_settings(
