@@ -98,6 +98,16 @@ class PPOSettings:
     sim_dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
     horizon: float = field(default=5.0, metadata={"unit": "s", "source": "paper §3: T = 5 s"})
     preset: str = field(default="tedrake", metadata={"doc": "plant preset (model.md §4)"})
+    plant: tuple[tuple[str, float], ...] = field(
+        default=(),
+        metadata={"doc": "changes to the preset's parameters, e.g. {M = 12.0} in TOML "
+                  "(model.md §11); drops are computed for the changed plant"},
+    )  # fmt: skip
+    terrain: str = field(
+        default="flat",
+        metadata={"doc": "ground of every episode: 'flat' or 'steps:height=H,width=W,seed=S' "
+                  "(model.md §11)"},
+    )  # fmt: skip
     gamma: float = field(default=0.99, metadata={"doc": "discount per control step"})
     gae_lambda: float = field(default=0.95, metadata={"doc": "GAE lambda (SB3 default)"})
     n_steps: int = field(default=256, metadata={"doc": "rollout length per hopper"})
@@ -173,6 +183,13 @@ class PPOSettings:
             ) from None
         if self.preset not in PRESETS:
             raise ValueError(f"preset={self.preset!r}; allowed: {', '.join(PRESETS)}")
+        from hopper.world import changed_plant, parse_terrain
+
+        plant = self.plant.items() if isinstance(self.plant, dict) else self.plant
+        changes = tuple((str(k), float(v)) for k, v in plant)
+        object.__setattr__(self, "plant", changes)
+        changed_plant(PRESETS[self.preset], changes, option="plant")  # raises naming the field
+        parse_terrain(self.terrain, option="terrain")
         if not (isinstance(self.gamma, int | float) and 0 < self.gamma <= 1):
             raise ValueError(f"gamma={self.gamma!r} must lie in (0, 1]")
         if not (isinstance(self.gae_lambda, int | float) and 0 <= self.gae_lambda <= 1):
@@ -232,6 +249,7 @@ class PPOSettings:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
+        d["plant"] = dict(self.plant)
         return d
 
     @classmethod
@@ -248,12 +266,17 @@ class PPOSettings:
 
 def _env_config(settings: PPOSettings) -> Any:
     from hopper.gym import HopperEnvConfig
+    from hopper.params import preset
+    from hopper.world import World, changed_plant, parse_terrain
 
+    model = changed_plant(preset(settings.preset), settings.plant) if settings.plant else None
     return HopperEnvConfig(
         control_dt=settings.control_dt,
         sim_dt=settings.sim_dt,
         horizon=settings.horizon,
         preset=settings.preset,
+        model=model,
+        world=World(terrain=parse_terrain(settings.terrain)),
         terminate_on=settings.terminate_on,
         upright_bonus=settings.upright_bonus,
         randomize=randomization(settings),
