@@ -122,6 +122,7 @@ from hopper.state import (
     com_velocity,
     wrap_angle,
 )
+from hopper.world import Push, World
 
 __all__ = [
     "CeilingSettings",
@@ -142,6 +143,26 @@ _DEFAULT_SPEC = NetworkSpec()
 #: Spacing of the recorded samples of the warm-start run and of :func:`replay` [s].
 #: Spacing of the samples of the closed-loop part (``upright``) that grade its last second [s].
 UPRIGHT_WATCH_PERIOD = 1e-2
+
+
+def _world_from_step(world: World | None, steps: int, dt: float) -> World | None:
+    """``world`` as seen by a simulation that starts ``steps`` steps of ``dt`` into the run.
+
+    Each push keeps the step boundary it acts at (the first at or after its time, model.md
+    §11), counted from the new start; pushes before it are dropped.  Terrain depends on position
+    only.  ``None`` for the nominal world, so flat runs keep their bits.
+    """
+    if world is None or world.nominal:
+        return None
+    if steps == 0 or not world.pushes:
+        return world
+    pushes = []
+    for q in world.pushes:
+        k = math.ceil(q.time / dt - 1e-9)  # as hopper.integrate._push_step
+        if k >= steps:
+            pushes.append(Push(time=(k - steps) * dt, dv=q.dv))
+    shifted = World(terrain=world.terrain, pushes=tuple(pushes))
+    return None if shifted.nominal else shifted
 
 
 def _fail(name: str, value: object, allowed: str) -> NoReturn:
@@ -452,6 +473,7 @@ def rollout(
     threads: int = 1,
     record_every: int = 0,
     controller: Controller | None = None,
+    world: World | None = None,
 ) -> ScheduleOutcome:
     """Simulate zero-order-hold control schedules, one segment per ``simulate`` call.
 
@@ -470,6 +492,8 @@ def rollout(
     threads : threads of :func:`hopper.integrate.simulate` (bit-identical for any value).
     record_every : record every k-th step into ``trajectory`` (0: nothing).
     controller : the controller after the handover (required under ``upright``, else unused).
+    world : terrain and pushes (model.md §11; default flat ground, no pushes); push times count
+        from the start of the schedule.
 
     Returns
     -------
@@ -517,7 +541,8 @@ def rollout(
         if rows.size == 0:
             break
         res = simulate(
-            state[rows], HeldControls(U[rows, k]), model=model, dt=dt, horizon=seg,
+            state[rows], HeldControls(U[rows, k]), model=model,
+            world=_world_from_step(world, k * n_seg, dt), dt=dt, horizon=seg,
             reward=settings.reward, weight_index=np.arange(rows.size), threads=threads,
             record_every=record_every, stop_on=stop_on,
         )  # fmt: skip
@@ -551,6 +576,7 @@ def rollout(
                 rows, state, controller, settings, dt, n_tail, model, threads, record_every,
                 traj, K * (n_seg // record_every) if record_every else 0,
                 t_fall, fell, touched, cause, shaped, clear, t_upright, violation,
+                world=_world_from_step(world, K * n_seg, dt),
             )  # fmt: skip
         survived = ~fell
     else:
@@ -624,10 +650,12 @@ def _closed_loop_tail(
     clear: np.ndarray,
     t_upright: np.ndarray,
     violation: np.ndarray,
+    world: World | None = None,
 ) -> None:
     """The controller from the handover states ``state[rows]`` to T (``upright``), in place.
 
-    Times are shifted by ``open_loop``; ``traj[:, offset + 1:]`` receives the recorded states.
+    Times are shifted by ``open_loop``; ``traj[:, offset + 1:]`` receives the recorded states;
+    ``world``'s push times count from the handover.
     """
     sp = SuccessParams()
     T0 = settings.open_loop
@@ -636,9 +664,9 @@ def _closed_loop_tail(
     while n_tail % watch:
         watch -= 1
     res = simulate(
-        state[rows], controller, model=model, dt=dt, horizon=tail, reward=settings.reward,
-        threads=threads, record_every=watch, upright_horizons=(tail,), success=sp,
-        stop_on="clear",
+        state[rows], controller, model=model, world=world, dt=dt, horizon=tail,
+        reward=settings.reward, threads=threads, record_every=watch, upright_horizons=(tail,),
+        success=sp, stop_on="clear",
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     state[rows] = res.final_state
@@ -690,6 +718,7 @@ def warm_start_actions(
     *,
     settings: CeilingSettings,
     model: ModelParams | None = None,
+    world: World | None = None,
 ) -> np.ndarray:
     """The controller's own controls along its closed-loop run, as a normalised schedule.
 
@@ -708,8 +737,9 @@ def warm_start_actions(
     while n_seg % rec:
         rec -= 1
     res = simulate(
-        np.asarray(x0, dtype=np.float64), controller, model=model, dt=dt,
-        horizon=settings.span, reward=settings.reward, record_every=rec,
+        np.asarray(x0, dtype=np.float64), controller, model=model,
+        world=_world_from_step(world, 0, dt), dt=dt, horizon=settings.span,
+        reward=settings.reward, record_every=rec,
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     states = res.trajectory
@@ -953,7 +983,9 @@ class _Search:
         if self.cost >= s.max_evaluations:
             self.done = True
 
-    def result(self, *, model: ModelParams, threads: int) -> StartResult:
+    def result(
+        self, *, model: ModelParams, threads: int, world: World | None = None
+    ) -> StartResult:
         s = self.s
         if self.found is not None:
             x, out, i = self.found
@@ -963,7 +995,7 @@ class _Search:
             out = rollout(
                 self.x0[None, :], actions_to_controls(x.reshape(1, s.n_knots, 2), s),
                 settings=s, dt=s.dt_confirm, model=model, threads=threads,
-                controller=self.controller,
+                controller=self.controller, world=world,
             )  # fmt: skip
             self.wall_time += time.perf_counter() - t0
             self.confirmations += 1
@@ -1006,7 +1038,9 @@ def _take(out: ScheduleOutcome, rows: np.ndarray) -> ScheduleOutcome:
     )
 
 
-def _step(searches: list[_Search], *, model: ModelParams, threads: int) -> None:
+def _step(
+    searches: list[_Search], *, model: ModelParams, threads: int, world: World | None = None
+) -> None:
     """One generation of every search: all candidates of all starts in one batch per segment."""
     s = searches[0].s
     t0 = time.perf_counter()
@@ -1019,14 +1053,15 @@ def _step(searches: list[_Search], *, model: ModelParams, threads: int) -> None:
     U = actions_to_controls(X.reshape(-1, s.n_knots, 2), s)
     ctrl = searches[0].controller
     out_s = rollout(
-        x0, U, settings=s, dt=s.dt_search, model=model, threads=threads, controller=ctrl
-    )
+        x0, U, settings=s, dt=s.dt_search, model=model, threads=threads, controller=ctrl,
+        world=world,
+    )  # fmt: skip
     out_c = out_s
     surv = np.flatnonzero(out_s.success)
     if surv.size:
         conf = rollout(
             x0[surv], U[surv], settings=s, dt=s.dt_confirm, model=model, threads=threads,
-            controller=ctrl,
+            controller=ctrl, world=world,
         )  # fmt: skip
         fields = {}
         for f in dataclasses.fields(out_s):
@@ -1067,6 +1102,7 @@ def search_ceiling(
     progress: Callable[[StartResult], object] | None = None,
     concurrent: int = 8,
     threads: int = 1,
+    world: World | None = None,
 ) -> list[StartResult]:
     """Search every start for an open-loop schedule that keeps it balanced (module docstring).
 
@@ -1084,6 +1120,7 @@ def search_ceiling(
     concurrent : starts searched together, one simulation batch per segment for all their
         candidates (speed only: results do not depend on it).
     threads : threads of the simulator (0: all cores; results do not depend on it).
+    world : terrain and pushes (model.md §11; default flat ground, no pushes).
 
     Returns
     -------
@@ -1120,15 +1157,15 @@ def search_ceiling(
             t0 = time.perf_counter()
             warm = None
             if controller is not None and s.warm_start:
-                warm = warm_start_actions(controller, X[i], settings=s, model=model)
+                warm = warm_start_actions(controller, X[i], settings=s, model=model, world=world)
             q = _Search(i, X[i], seeds[i], s, warm, controller)
             q.wall_time += time.perf_counter() - t0
             active.append(q)
-        _step(active, model=model, threads=threads)
+        _step(active, model=model, threads=threads, world=world)
         still: list[_Search] = []
         for q in active:
             if q.done:
-                r = q.result(model=model, threads=threads)
+                r = q.result(model=model, threads=threads, world=world)
                 results[q.position] = r
                 if progress is not None:
                     progress(r)
@@ -1146,6 +1183,7 @@ def search_start(
     model: ModelParams | None = None,
     controller: Controller | None = None,
     threads: int = 1,
+    world: World | None = None,
 ) -> StartResult:
     """Search one start with its own seed: replays one start of :func:`search_ceiling`.
 
@@ -1161,11 +1199,11 @@ def search_start(
         _check_controller(s, controller)
     warm = None
     if controller is not None and s.warm_start:
-        warm = warm_start_actions(controller, X[0], settings=s, model=model)
+        warm = warm_start_actions(controller, X[0], settings=s, model=model, world=world)
     q = _Search(0, X[0], int(seed), s, warm, controller)
     while not q.done:
-        _step([q], model=model, threads=threads)
-    return q.result(model=model, threads=threads)
+        _step([q], model=model, threads=threads, world=world)
+    return q.result(model=model, threads=threads, world=world)
 
 
 def replay(
@@ -1176,6 +1214,7 @@ def replay(
     model: ModelParams | None = None,
     dt: float | None = None,
     controller: Controller | None = None,
+    world: World | None = None,
 ) -> ScheduleOutcome:
     """One schedule ``(n_knots, 2)`` [N m, m/s] from ``x0`` (12,), recorded about every 1 ms.
 
@@ -1192,8 +1231,9 @@ def replay(
         rec -= 1
     U = np.asarray(schedule, dtype=np.float64).reshape(1, settings.n_knots, 2)
     return rollout(
-        X, U, settings=settings, dt=step, model=model, record_every=rec, controller=controller
-    )
+        X, U, settings=settings, dt=step, model=model, record_every=rec, controller=controller,
+        world=world,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- selection, summary

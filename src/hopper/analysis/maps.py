@@ -15,8 +15,8 @@ Saved layout (``DIR/map.npz`` with ``DIR/map.json`` beside it):
 * ``success_com``, ``success_clear``, ``success_upright`` (n_body, n_hip) bool: A's success
   under each criterion of metric.md §2 (``success`` is the one named by ``config["criterion"]``,
   and ``t_fall`` its time of failure, T where it did not fail); absent in older maps;
-* ``config``: 0-d unicode JSON, the same as ``map.json`` (controllers, model, dt, horizon, grid,
-  criterion, provenance).
+* ``config``: 0-d unicode JSON, the same as ``map.json`` (controllers, model, world, dt, horizon,
+  grid, criterion, provenance).
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ from hopper.initial_conditions import (
 from hopper.integrate import CRITERIA
 from hopper.io import provenance, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
+from hopper.world import FLAT, World
 
 #: The default grid (metric.md §4): 2-degree cells in phi, about 1.7-degree cells in phi - theta.
 DEFAULT_GRID = (180, 90)
@@ -164,6 +165,10 @@ class MapData:
                     f"the two maps differ in {key}: "
                     f"{self.config.get(key)} vs {other.config.get(key)}"
                 )
+        # Maps written before the world was recorded were all on flat ground.
+        worlds = [m.config.get("world") or FLAT.to_dict() for m in (self, other)]
+        if json_ready(worlds[0]) != json_ready(worlds[1]):
+            raise ValueError("the two maps differ in their terrain or pushes")
         config = dict(self.config)
         config["compare"] = other.config.get("controller")
         config["fraction_b"] = other.fraction
@@ -255,6 +260,7 @@ def _one_map(
     simulator: Simulator | None = None,
     criterion: str = "com",
     numerics: dict[str, Any] | None = None,
+    world: World | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     # Rows follow phi and columns follow phi - theta, so arrays index as [i_body, j_hip].
     states = drop_states(phi[:, None], alpha[None, :], model).reshape(-1, 12)
@@ -262,6 +268,7 @@ def _one_map(
         controller,
         states,
         model=model,
+        world=world,
         dt=dt,
         horizons=(horizon,),
         threads=threads,
@@ -281,6 +288,7 @@ def compute_map(
     *,
     grid: tuple[int, int] = DEFAULT_GRID,
     model: ModelParams | None = None,
+    world: World | None = None,
     dt: float = 1e-4,
     horizon: float = 5.0,
     compare: Controller | None = None,
@@ -302,6 +310,7 @@ def compute_map(
     grid : ``(n_body, n_hip)`` cells over phi in [-pi, pi] and phi - theta in
         [-pi/2 + 0.25, pi/2 - 0.25].
     model, dt, horizon : plant, RK4 step [s] and T [s].
+    world : terrain and pushes (model.md §11; default flat ground, no pushes).
     compare : controller B, on the same cells.
     threads : 0 uses every core.
     progress : called with the number of cells finished (``n_body * n_hip`` per controller).
@@ -321,6 +330,7 @@ def compute_map(
     phi, alpha = grid_angles(n_body, n_hip)
     opts = {
         "model": model,
+        "world": world,
         "dt": dt,
         "horizon": horizon,
         "threads": threads,
@@ -349,6 +359,7 @@ def compute_map(
         "controller": _desc(controller, labels[0]),
         "compare": None if compare is None else _desc(compare, labels[1]),
         "model": model.to_dict(),
+        "world": (world or FLAT).to_dict(),
         "dt": float(dt),
         "numerics": numerics_config(integrator, dt, rtol, atol, max_step)[0],
         "horizon": float(horizon),

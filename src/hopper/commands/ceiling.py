@@ -51,7 +51,9 @@ from hopper.commands.common import (
     check_output_dir,
     model_from_args,
     output_lock,
+    param_changes_from_args,
     warn,
+    world_from_args,
 )
 from hopper.commands.evaluate import NamedController, named_controller, progress_bar
 from hopper.controllers import Controller
@@ -60,6 +62,7 @@ from hopper.initial_conditions import drop_states
 from hopper.integrate import CAUSE_NAMES, SuccessParams
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
+from hopper.world import FLAT, World
 
 #: Step of the controller's evaluation (the accuracy reference of model.md §9).
 EVALUATION_DT = 1e-4
@@ -280,7 +283,12 @@ def _criterion_t_fall(
 
 
 def _from_evaluation(
-    directory: str, nc: NamedController, model: ModelParams, horizon: float, criterion: str
+    directory: str,
+    nc: NamedController,
+    model: ModelParams,
+    horizon: float,
+    criterion: str,
+    world: World = FLAT,
 ) -> _Pool:
     d = Path(directory)
     try:
@@ -307,7 +315,14 @@ def _from_evaluation(
             f"evaluates controller {label!r}, not --controller {nc.label!r}",
         )  # fmt: skip
     if json_ready(config.get("model")) != json_ready(model.to_dict()):
-        raise CLIError("--evaluation", directory, "was evaluated on another plant than --preset")
+        raise CLIError(
+            "--evaluation", directory, "was evaluated on another plant than --preset/--param"
+        )
+    # Evaluations written before the world was recorded were all on flat ground.
+    if json_ready(config.get("world") or FLAT.to_dict()) != json_ready(world.to_dict()):
+        raise CLIError(
+            "--evaluation", directory, "was evaluated in another world than --terrain/--push"
+        )
     rows = [i for i, h in enumerate(horizons) if math.isclose(h, horizon)]
     if not rows:
         raise CLIError(
@@ -356,6 +371,7 @@ def _evaluate_pool(
     horizon: float,
     args: argparse.Namespace,
     out: Path,
+    world: World = FLAT,
 ) -> None:
     """The controller's outcomes on the pool, from the cache in ``out`` when it matches."""
     what = {
@@ -367,6 +383,8 @@ def _evaluate_pool(
     }
     if args.success != "com":
         what["criterion"] = args.success
+    if not world.nominal:
+        what["world"] = world.to_dict()
     key = _fingerprint(what)
     cache = out / EVALUATION_CACHE
     if cache.exists():
@@ -380,8 +398,8 @@ def _evaluate_pool(
             pass
     with progress_bar(pool.n, enabled=not args.json, desc="evaluate") as progress:
         ev = evaluate_controller(
-            nc.controller, pool.states, model=model, dt=EVALUATION_DT, horizons=(horizon,),
-            threads=args.threads, progress=progress, criterion=args.success,
+            nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
+            horizons=(horizon,), threads=args.threads, progress=progress, criterion=args.success,
         )  # fmt: skip
     pool.t_fall = ev.t_fall
     if args.success != "com":
@@ -526,6 +544,7 @@ def _strobe(
     path: Path,
     label: str,
     controller: Controller | None = None,
+    world: World | None = None,
 ) -> Path | None:
     """Replay one saved start as a strobe (Figure 2): the one the controller lost soonest
     among those saved with the body clear of the ground (any saved one if none is)."""
@@ -536,7 +555,10 @@ def _strobe(
 
     clear = [i for i in saved if results[i].min_body_height > 0.0]
     i = min(clear or saved, key=lambda j: (controller_t[j], j))
-    out = replay(x0[i], results[i].controls, settings=settings, model=model, controller=controller)
+    out = replay(
+        x0[i], results[i].controls, settings=settings, model=model, controller=controller,
+        world=world,
+    )  # fmt: skip
     assert out.trajectory is not None and out.times is not None
     r = results[i]
     crit = settings.success_criterion
@@ -566,6 +588,7 @@ def _strobe(
 def run(args: argparse.Namespace) -> int:
     settings = _settings_from_args(args)
     model = model_from_args(args)
+    world = world_from_args(args)
     nc = named_controller(args.controller, args.weights)
     if args.evaluation is not None and args.pool is not None:
         raise CLIError("--pool", args.pool, "give either --evaluation DIR or --pool N, not both")
@@ -581,7 +604,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_dir("--out", out)
     # One run at a time in an output directory: a second gets an error, not mixed progress.
     with output_lock("--out", out):
-        return _study(args, settings, model, nc, out)
+        return _study(args, settings, model, nc, out, world)
 
 
 def _study(
@@ -590,12 +613,13 @@ def _study(
     model: ModelParams,
     nc: NamedController,
     out: Path,
+    world: World = FLAT,
 ) -> int:
     if args.evaluation is not None:
-        pool = _from_evaluation(args.evaluation, nc, model, settings.horizon, args.success)
+        pool = _from_evaluation(args.evaluation, nc, model, settings.horizon, args.success, world)
     else:
         pool = _frozen_pool(args.pool, model)
-        _evaluate_pool(pool, nc, model, settings.horizon, args, out)
+        _evaluate_pool(pool, nc, model, settings.horizon, args, out, world)
 
     rng = np.random.default_rng(args.seed)
     if pool.success.all():
@@ -623,7 +647,14 @@ def _study(
         "warm_start": settings.warm_start,
         "success_criterion": settings.success_criterion,
     }
+    changes = dict(param_changes_from_args(args))
+    # Flat runs keep the fingerprint they had before the world was recorded (their progress
+    # files stay valid); the plant changes are in "model" already.
+    if not world.nominal:
+        config["world"] = world.to_dict()
     key = _fingerprint({**config, "index": index})
+    config["world"] = world.to_dict()
+    config["plant_changes"] = changes
     progress_path = out / PROGRESS_FILE
     done = _load_progress(progress_path, key, args.fresh)
     results: dict[int, StartResult] = dict(done)
@@ -642,6 +673,7 @@ def _study(
         found = search_ceiling(
             x0, rng=rng, settings=settings, model=model, controller=nc.controller,
             done=done, progress=record, concurrent=args.concurrent, threads=args.threads,
+            world=None if world.nominal else world,
         )  # fmt: skip
     wall = time.perf_counter() - start
 
@@ -713,7 +745,7 @@ def _study(
     pictures = [save_figure(fig, out / PNG_FILE)]
     strobe = _strobe(
         found, x0, controller_t, body, hip, settings, model, out / STROBE_FILE, nc.label,
-        nc.controller,
+        nc.controller, None if world.nominal else world,
     )  # fmt: skip
     if strobe is not None:
         pictures.append(strobe)

@@ -20,6 +20,15 @@ from typing import Any
 from hopper.controllers import CONTROLLER_NAMES, Controller, make_controller
 from hopper.params import PRESETS, ModelParams, preset
 from hopper.weights import SHIPPED_WEIGHTS
+from hopper.world import (
+    FLAT,
+    PARAM_NAMES,
+    World,
+    changed_plant,
+    parse_param,
+    parse_push,
+    parse_terrain,
+)
 
 
 class CLIError(Exception):
@@ -205,18 +214,115 @@ def output_lock(option: str, directory: Path) -> Iterator[Path]:
 
 
 def add_model_options(p: argparse.ArgumentParser) -> None:
+    """``--preset``, ``--param NAME=VALUE`` (repeatable), ``--terrain SPEC``, ``--push T:DV``
+    (repeatable): the plant and the world around it (``spec/model.md`` §4, §11).
+
+    Read them with :func:`model_from_args` and :func:`world_from_args`.
+    """
     p.add_argument(
         "--preset",
         default="tedrake",
         help=f"plant parameters: one of {', '.join(PRESETS)} (default: tedrake)",
     )
+    add_disturbance_options(p)
+
+
+def add_disturbance_options(p: argparse.ArgumentParser, *, supported: bool = True) -> None:
+    """``--param``, ``--terrain``, ``--push`` alone (see :func:`add_model_options`).
+
+    ``supported=False``: the command takes them only to refuse them (:func:`refuse_world_options`),
+    and says so in its help.
+    """
+    later = "" if supported else " (not supported by this command yet)"
+    p.add_argument(
+        "--param", action="append", default=None, metavar="NAME=VALUE",
+        help="change one plant parameter of the preset, e.g. --param M=12 (repeatable; "
+        f"NAME one of {', '.join(PARAM_NAMES)}; model.md §11){later}",
+    )  # fmt: skip
+    p.add_argument(
+        "--terrain", default="flat", metavar="SPEC",
+        help="ground: flat (default) or steps:height=H,width=W,seed=S[,edge=E], random steps "
+        f"of heights U[-H, H] m and width W m, level under the drop (model.md §11){later}",
+    )  # fmt: skip
+    p.add_argument(
+        "--push", action="append", default=None, metavar="T:DV",
+        help="at T s every point of the robot gains DV m/s of horizontal velocity "
+        f"(repeatable; model.md §11){later}",
+    )  # fmt: skip
+
+
+def _allowed(option: str, text: str, message: str) -> str:
+    """``message`` of a :mod:`hopper.world` parser without its ``OPTION[=TEXT]:`` prefix."""
+    for prefix in (f"{option}={text!r}: ", f"{option}: "):
+        if message.startswith(prefix):
+            return message[len(prefix) :]
+    return message
+
+
+def param_changes_from_args(args: argparse.Namespace) -> list[tuple[str, float]]:
+    """The ``--param NAME=VALUE`` changes, in the order given (errors: :class:`CLIError`)."""
+    changes: list[tuple[str, float]] = []
+    for text in getattr(args, "param", None) or ():
+        try:
+            changes.append(parse_param(text))
+        except ValueError as exc:
+            raise CLIError("--param", text, _allowed("--param", text, str(exc))) from None
+    return changes
 
 
 def model_from_args(args: argparse.Namespace) -> ModelParams:
+    """The ``--preset`` plant with the ``--param`` changes applied."""
+    name = getattr(args, "preset", "tedrake")
     try:
-        return preset(args.preset)
+        model = preset(name)
     except ValueError:
-        raise CLIError("--preset", args.preset, f"allowed: {', '.join(PRESETS)}") from None
+        raise CLIError("--preset", name, f"allowed: {', '.join(PRESETS)}") from None
+    changes = param_changes_from_args(args)
+    try:
+        return changed_plant(model, changes)
+    except ValueError as exc:
+        texts = list(getattr(args, "param", None) or ())
+        bad, message = " ".join(texts), str(exc)
+        for text, change in zip(texts, changes, strict=True):
+            try:  # name the one change that is non-physical on its own, if there is one
+                changed_plant(model, [change])
+            except ValueError as one:
+                bad, message = text, str(one)
+                break
+        raise CLIError("--param", bad, _allowed("--param", bad, message)) from None
+
+
+def world_from_args(args: argparse.Namespace) -> World:
+    """The ``--terrain`` and ``--push`` world (:data:`hopper.world.FLAT` when neither is given)."""
+    text = getattr(args, "terrain", None) or "flat"
+    try:
+        terrain = parse_terrain(text)
+    except ValueError as exc:
+        raise CLIError("--terrain", text, _allowed("--terrain", text, str(exc))) from None
+    pushes = []
+    for push in getattr(args, "push", None) or ():
+        try:
+            pushes.append(parse_push(push))
+        except ValueError as exc:
+            raise CLIError("--push", push, _allowed("--push", push, str(exc))) from None
+    if terrain is None and not pushes:
+        return FLAT
+    return World(terrain=terrain, pushes=tuple(pushes))
+
+
+def refuse_world_options(args: argparse.Namespace, command: str, where: str) -> None:
+    """Raise :class:`CLIError` if ``--param``, ``--push`` or a ``--terrain`` other than flat was
+    given: ``command`` does not support them yet (``where``: what it runs on instead)."""
+    why = f"is not supported by hopper {command} yet; {where}"
+    for option, values in (
+        ("--param", getattr(args, "param", None)),
+        ("--push", getattr(args, "push", None)),
+    ):
+        if values:
+            raise CLIError(option, values[0], why)
+    terrain = getattr(args, "terrain", None)
+    if terrain is not None and terrain.strip() != "flat":
+        raise CLIError("--terrain", terrain, why)
 
 
 #: Controllers that need no weights file: the built-in ones and those shipped as package data.

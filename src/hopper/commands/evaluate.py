@@ -45,6 +45,7 @@ from hopper.commands.common import (
     positive_float,
     resolve_controller,
     warn,
+    world_from_args,
 )
 from hopper.controllers import CONTROLLER_NAMES
 from hopper.evalset import load_eval_set
@@ -388,6 +389,7 @@ def _horizons(args: argparse.Namespace) -> tuple[float, ...]:
 
 def run(args: argparse.Namespace) -> int:
     model = model_from_args(args)
+    world = world_from_args(args)
     a = named_controller(args.controller, args.weights)
     b = controller_from_spec(args.compare, option="--compare") if args.compare else None
     horizons = _horizons(args)
@@ -406,9 +408,10 @@ def run(args: argparse.Namespace) -> int:
     ):
         for nc in controllers:
             ev = evaluate_controller(
-                nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
-                threads=args.threads, progress=progress, dt_check=args.dt_check,
-                simulator=simulator, criterion=args.success, **integrator_options(args),
+                nc.controller, starts.states, model=model, world=world, dt=args.dt,
+                horizons=horizons, threads=args.threads, progress=progress,
+                dt_check=args.dt_check, simulator=simulator, criterion=args.success,
+                **integrator_options(args),
             )  # fmt: skip
             evaluations.append((nc, ev))
 
@@ -432,7 +435,7 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.out:
         out = Path(args.out)
-        write_evaluation(out, evaluations, starts, summary)
+        write_evaluation(out, evaluations, starts, summary, {"world": world.to_dict()})
         from hopper.viz.maps import save_figure
         from hopper.viz.survival import plot_survival
 
@@ -448,7 +451,10 @@ def run(args: argparse.Namespace) -> int:
         if args.integrator == "rk4"
         else "adaptive, rtol {rtol:g}, atol {atol:g}".format(**ev_a.to_dict()["numerics"])
     )
-    print(f"hopper evaluate: {starts.title}; {numerics}; preset {args.preset}")
+    plant = f"preset {args.preset}" + ("" if not args.param else f" with {', '.join(args.param)}")
+    disturbed = "" if world.nominal else f"; terrain {world.terrain_spec()}"
+    disturbed += "".join(f", push {q.spec()}" for q in world.pushes)
+    print(f"hopper evaluate: {starts.title}; {numerics}; {plant}{disturbed}")
     for nc, ev in evaluations:
         print("\n".join(format_evaluation(nc.label, ev)))
     if paired is not None and b is not None:

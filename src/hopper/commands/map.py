@@ -24,6 +24,7 @@ from hopper.commands.common import (
     check_output_dir,
     model_from_args,
     positive_float,
+    world_from_args,
 )
 from hopper.commands.evaluate import (
     add_numerics_options,
@@ -67,6 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def run(args: argparse.Namespace) -> int:
     model = model_from_args(args)
+    world = world_from_args(args)
     a = named_controller(args.controller, args.weights)
     b = controller_from_spec(args.compare, option="--compare") if args.compare else None
     try:
@@ -87,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         progress_bar(total, enabled=not args.json, desc="map") as progress,
     ):
         data = compute_map(
-            a.controller, grid=grid, model=model, dt=args.dt, horizon=horizon,
+            a.controller, grid=grid, model=model, world=world, dt=args.dt, horizon=horizon,
             compare=None if b is None else b.controller, threads=args.threads,
             progress=progress, labels=(a.label, None if b is None else b.label),
             simulator=simulator, criterion=args.success, **integrator_options(args),
@@ -106,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         "horizon": horizon,
         "dt": args.dt,
         "criterion": args.success,
+        "world": world.to_dict(),
         "fraction": data.fraction,
         "fraction_by_criterion": data.config.get("fraction_by_criterion"),
         "area": data.fraction * START_AREA,
@@ -124,6 +127,9 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"hopper map: {grid[0]}x{grid[1]} cells, T = {horizon:g} s, dt {args.dt:g} s, "
         f"preset {args.preset}"
+        + "".join(f", --param {t}" for t in args.param or ())
+        + ("" if world.terrain is None else f", terrain {world.terrain_spec()}")
+        + "".join(f", push {q.spec()}" for q in world.pushes)
     )
     by = ", ".join(f"{c} {v:.2%}" for c, v in (summary["fraction_by_criterion"] or {}).items())
     print(

@@ -46,6 +46,7 @@ from hopper.commands.common import (
     check_output_dir,
     model_from_args,
     warn,
+    world_from_args,
 )
 from hopper.commands.evaluate import (
     NamedController,
@@ -68,6 +69,7 @@ from hopper.io import provenance, write_json
 from hopper.params import ModelParams
 from hopper.viz.maps import save_figure, save_map_figures
 from hopper.viz.survival import plot_revolutions, plot_survival
+from hopper.world import World
 
 DEFAULT_HORIZONS = (5.0, 10.0, 20.0)
 
@@ -92,6 +94,7 @@ def _strobe(
     alpha: float,
     *,
     model: ModelParams,
+    world: World | None = None,
     dt: float,
     duration: float,
     interval: float,
@@ -103,7 +106,8 @@ def _strobe(
         return None
     record_every = max(1, round(1e-3 / dt))
     res = simulate(
-        drop_states(phi, alpha, model), nc.controller, model=model, dt=dt, horizon=duration,
+        drop_states(phi, alpha, model), nc.controller, model=model,
+        world=None if world is None or world.nominal else world, dt=dt, horizon=duration,
         record_every=record_every,
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
@@ -167,6 +171,7 @@ def _map_pair(named: Sequence[NamedController]) -> tuple[int, int | None]:
 
 def run(args: argparse.Namespace) -> int:
     model = model_from_args(args)
+    world = world_from_args(args)
     specs = [s for s in args.controllers.split(",") if s.strip()]
     if not specs:
         raise CLIError("--controllers", args.controllers, "name at least one controller")
@@ -206,15 +211,16 @@ def run(args: argparse.Namespace) -> int:
     ):
         for nc in named:
             ev = evaluate_controller(
-                nc.controller, starts.states, model=model, dt=args.dt, horizons=horizons,
-                threads=args.threads, progress=progress, dt_check=dt_check,
+                nc.controller, starts.states, model=model, world=world, dt=args.dt,
+                horizons=horizons, threads=args.threads, progress=progress, dt_check=dt_check,
                 simulator=simulator, criterion=args.success, **integrator_options(args),
             )  # fmt: skip
             evaluations.append((nc, ev))
         if not args.no_map:
             for nc in named:
                 m = compute_map(
-                    nc.controller, grid=grid, model=model, dt=args.dt, horizon=horizons[0],
+                    nc.controller, grid=grid, model=model, world=world, dt=args.dt,
+                    horizon=horizons[0],
                     threads=args.threads, progress=progress, labels=(nc.label, None),
                     simulator=simulator, criterion=args.success, **integrator_options(args),
                 )  # fmt: skip
@@ -238,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
         evaluations,
         starts,
         {"controllers": summaries, "paired": paired, "starts": starts.source},
-        extra_config={"command": "report"},
+        extra_config={"command": "report", "world": world.to_dict()},
     )
 
     # ---- pictures
@@ -265,8 +271,8 @@ def run(args: argparse.Namespace) -> int:
         if i is None:
             continue
         path = _strobe(
-            nc, float(starts.body_angle[i]), float(starts.hip_angle[i]), model=model, dt=args.dt,
-            duration=args.strobe_duration, interval=args.strobe_interval,
+            nc, float(starts.body_angle[i]), float(starts.hip_angle[i]), model=model,
+            world=world, dt=args.dt, duration=args.strobe_duration, interval=args.strobe_interval,
             path=out / f"strobe_{_slug(nc.label)}.png",
         )  # fmt: skip
         if path is None:
@@ -278,8 +284,9 @@ def run(args: argparse.Namespace) -> int:
 
     # ---- the page
     blocks = _page(
-        args, model, starts, evaluations, paired, maps, pictures, strobes, grid, horizons, out
-    )
+        args, model, world, starts, evaluations, paired, maps, pictures, strobes, grid, horizons,
+        out,
+    )  # fmt: skip
     title = "Region of stability: " + ", ".join(labels)
     write_text(out / "report.md", to_markdown(blocks))
     if args.html:
@@ -295,6 +302,8 @@ def run(args: argparse.Namespace) -> int:
                     for nc, m in zip(named, maps, strict=False)
                 ],
                 "starts": starts.source,
+                "model": model.to_dict(),
+                "world": world.to_dict(),
                 "provenance": provenance(),
             }
         ),
@@ -310,6 +319,7 @@ def _slug(label: str) -> str:
 def _page(
     args: argparse.Namespace,
     model: ModelParams,
+    world: World,
     starts: StartSet,
     evaluations: list[tuple[NamedController, Evaluation]],
     paired: dict[str, list[dict[str, Any]]],
@@ -436,6 +446,9 @@ def _page(
         ("horizons", ", ".join(f"{T:g} s" for T in horizons)),
         ("dt check", f"dt/2 = {first.dt / 2:g} s" if first.success_half is not None else "off"),
         ("model preset", args.preset),
+        ("plant changes (--param)", ", ".join(args.param or ()) or "none"),
+        ("terrain", world.terrain_spec()),
+        ("pushes", ", ".join(f"{q.dv:+g} m/s at {q.time:g} s" for q in world.pushes) or "none"),
         ("hopper", prov["hopper_version"]),
         ("python / numpy / numba", f"{prov['python']} / {prov['numpy']} / {prov['numba']}"),
         ("created", prov["created_utc"]),

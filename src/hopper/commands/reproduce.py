@@ -19,7 +19,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hopper.commands.common import CLIError, add_success_option, check_output_dir, output_lock
+from hopper.commands.common import (
+    CLIError,
+    add_disturbance_options,
+    add_success_option,
+    check_output_dir,
+    output_lock,
+    refuse_world_options,
+)
 
 DEFAULT_OUT = "out/reproduce"
 
@@ -117,14 +124,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="simulator threads and training workers (default 0: every core)",
     )  # fmt: skip
     add_success_option(p)
+    add_disturbance_options(p, supported=False)
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=run)
 
 
 def _settings(args: argparse.Namespace) -> Any:
     from hopper.evalset import EVAL_SET_SIZE
-    from hopper.reproduce import BUDGETS, METHODS, ReproduceSettings
+    from hopper.reproduce import BUDGETS, METHODS, PRESET, ReproduceSettings
 
+    refuse_world_options(
+        args, "reproduce", f"it trains and measures on the {PRESET} preset, flat ground, no pushes"
+    )
     if args.budget not in BUDGETS:
         raise CLIError("--budget", args.budget, f"allowed: {', '.join(BUDGETS)}")
     if args.method not in METHODS:

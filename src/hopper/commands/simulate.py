@@ -28,9 +28,11 @@ from hopper.commands.common import (
     check_output_dir,
     check_output_file,
     model_from_args,
+    param_changes_from_args,
     positive_float,
     resolve_controller,
     warn,
+    world_from_args,
 )
 from hopper.commands.evaluate import add_integrator_options, integrator_options
 from hopper.controllers import Controller
@@ -46,6 +48,7 @@ from hopper.integrate import (
 )
 from hopper.io import provenance, to_json, write_json, write_npz
 from hopper.params import ModelParams
+from hopper.world import FLAT, World
 
 #: Picture formats accepted by ``--strobe`` (matplotlib's Agg canvas).
 STROBE_FORMATS = (".png", ".pdf", ".svg")
@@ -101,6 +104,10 @@ class RunOptions:
     speed: float
     #: ``integrator``, ``rtol``, ``atol``, ``max_step`` for :func:`hopper.integrate.simulate`.
     integrator: tuple[tuple[str, Any], ...] = (("integrator", "rk4"),)
+    #: Terrain and pushes (``--terrain``, ``--push``; model.md §11).
+    world: World = FLAT
+    #: The ``--param`` changes of the preset, in the order given.
+    plant_changes: tuple[tuple[str, float], ...] = ()
 
 
 def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Controller]:
@@ -144,6 +151,7 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
                 f"needs {frames} frames; at most {MAX_FRAMES} (raise --speed or lower --fps)",
             )  # fmt: skip
     model = model_from_args(args)
+    world = world_from_args(args)
     controller = resolve_controller(args.controller, args.weights)
     # Starts outside the paper's distribution are allowed (warned once everything else is valid).
     lo, hi = HIP_ANGLE_RANGE
@@ -180,6 +188,8 @@ def check_options(args: argparse.Namespace) -> tuple[RunOptions, ModelParams, Co
         fps=fps,
         speed=speed,
         integrator=tuple(integrator_options(args).items()),
+        world=world,
+        plant_changes=tuple(param_changes_from_args(args)),
     )
     return options, model, controller
 
@@ -231,6 +241,8 @@ class Run:
             "integrator": dict(o.integrator).get("integrator", "rk4"),
             "horizon": float(r.horizon),
             "preset": o.preset,
+            "plant_changes": dict(o.plant_changes),
+            "world": o.world.to_dict(),
             "record_every": self.record_every,
         }
 
@@ -257,7 +269,9 @@ class Run:
             "format": "hopper-simulate-1",
             "controller": controller,
             "preset": self.options.preset,
+            "plant_changes": dict(self.options.plant_changes),
             "model": self.model.to_dict(),
+            "world": self.options.world.to_dict(),
             "dt": self.options.dt,
             "numerics": self.numerics(),
             "horizon": float(self.result.horizon),
@@ -314,6 +328,8 @@ _SETTINGS = frozenset(
         "integrator",
         "horizon",
         "preset",
+        "plant_changes",
+        "world",
         "record_every",
     }
 )
@@ -329,6 +345,7 @@ def run_from_args(args: argparse.Namespace) -> Run:
         x0,
         controller,
         model=model,
+        world=None if options.world.nominal else options.world,
         dt=options.dt,
         horizon=options.horizon,
         reward=reward,
@@ -402,6 +419,16 @@ def format_summary(run: Run) -> str:
         f"{s['hip_angle']:g} rad (preset {s['preset']}, dt {s['dt']:g} s, "
         f"horizon {s['horizon']:g} s)",
     ]
+    o = run.options
+    if o.plant_changes or not o.world.nominal:
+        changes = ", ".join(f"{k} = {v:g}" for k, v in dict(o.plant_changes).items())
+        pushes = ", ".join(f"{q.dv:+g} m/s at {q.time:g} s" for q in o.world.pushes)
+        parts = [
+            f"plant changed: {changes}" if changes else "",
+            f"terrain {o.world.terrain_spec()}",
+        ]
+        parts.append(f"pushes {pushes}" if pushes else "")
+        lines.append("  " + "; ".join(x for x in parts if x))
     if s["fell"]:
         lines.append(f"  fell at t_fall = {s['t_fall']:.4f} s (cause: {s['cause']})")
     else:

@@ -20,7 +20,13 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-from hopper.commands.common import CLIError, check_output_dir, output_lock
+from hopper.commands.common import (
+    CLIError,
+    add_disturbance_options,
+    check_output_dir,
+    output_lock,
+    refuse_world_options,
+)
 
 _DESCRIPTION = textwrap.fill(
     "Learn a network controller with the recipe of Tedrake & Seung 2002 §5: pretrain to "
@@ -85,6 +91,7 @@ def register(subparsers: Any) -> None:
         default="auto",
         help="progress bars on stderr (auto: when stderr is a terminal)",
     )
+    add_disturbance_options(p, supported=False)
     p.set_defaults(func=run)
 
 
@@ -160,6 +167,11 @@ def _is_ppo(args: argparse.Namespace) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_world_options(
+        args, "train",
+        "the plant and the ground come from the configuration (model.preset; PPO: ppo.preset, "
+        "ppo.plant, ppo.terrain), without pushes",
+    )  # fmt: skip
     if _is_ppo(args):
         return _run_ppo(args)
     if args.resume and not (Path(args.out) / "checkpoint" / "latest.json").exists():
