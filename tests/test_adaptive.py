@@ -46,7 +46,8 @@ def _events(x0: np.ndarray, controller, model: ModelParams, horizon: float, **kw
     """Switch log (times, ids) and outputs of one adaptive run."""
     out = run_adaptive(
         np.atleast_2d(x0), controller, controller.weights_array(), np.zeros(1, np.int64),
-        model.to_array()[None, :], np.zeros(1, np.int64), period=0.0, horizon=horizon, reward=np.array([0.05, 2.0, 0.0]),
+        model.to_array()[None, :], np.zeros(1, np.int64), period=0.0, horizon=horizon,
+        reward=np.array([0.05, 2.0, 0.0]),
         watch=np.array([0.5, 1.0]), windows=[horizon], window=1.0, stop_clear=False,
         record_dt=1e-3, n_rec=kw.pop("n_rec", 0), threads=1,
         settings=AdaptiveSettings(**kw), n_events=200,
