@@ -258,15 +258,18 @@ def _evaluate(
     from hopper.evalset import first_frozen_starts
     from hopper.io import provenance, write_json
     from hopper.params import preset
+    from hopper.world import World, changed_plant, parse_terrain
 
-    model = preset(cfg.ppo.preset)
+    # Measured where it was trained: the changed plant and terrain of ppo.plant / ppo.terrain.
+    model = changed_plant(preset(cfg.ppo.preset), cfg.ppo.plant)
+    world = World(terrain=parse_terrain(cfg.ppo.terrain))
     states, source = first_frozen_starts(cfg.eval.n, model)
     t0 = time.monotonic()
     evals = {}
     for name, c in (("learned", controller), ("raibert", make_controller("raibert"))):
         evals[name] = evaluate_controller(
-            c, states, model=model, dt=cfg.eval.dt, horizons=cfg.eval.horizons, threads=0,
-            criterion=cfg.eval.success,
+            c, states, model=model, world=world, dt=cfg.eval.dt, horizons=cfg.eval.horizons,
+            threads=0, criterion=cfg.eval.success,
         )  # fmt: skip
     report = {
         "format": "hopper-train-report-1",
