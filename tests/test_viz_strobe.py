@@ -275,3 +275,17 @@ def test_save_animation_limits_frames(run, tmp_path: Path) -> None:  # type: ign
         save_animation(run.times, run.trajectory, MODEL, tmp_path / "x.gif", fps=30,
                        speed=0.01, max_frames=100)  # fmt: skip
     assert not (tmp_path / "x.gif").exists()
+
+
+def test_plot_strobe_draws_the_terrain_and_the_pushes(run) -> None:  # type: ignore[no-untyped-def]
+    from hopper.world import Push, StepTerrain, World, ground_heights, pack
+
+    world = World(terrain=StepTerrain(height=0.08, width=0.5, seed=3), pushes=(Push(0.5, 1.0),))
+    fig = plot_strobe(run.times, run.trajectory, MODEL, interval=0.1, world=world)
+    ax = fig.axes[0]
+    profiles = [ln for ln in ax.lines if len(ln.get_xdata()) == 4000]
+    assert len(profiles) == 1
+    x = np.asarray(profiles[0].get_xdata())
+    np.testing.assert_array_equal(profiles[0].get_ydata(), ground_heights(x, pack(MODEL, world)))
+    assert np.ptp(profiles[0].get_ydata()) > 0.01  # not flat within the view
+    assert any("push +1 m/s" in t.get_text() for t in ax.texts)

@@ -112,7 +112,7 @@ def _strobe(
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     title = f"{nc.label}: φ = {phi:.3f} rad, φ − θ = {alpha:.3f} rad, first {duration:g} s"
-    fig = plot_strobe(res.times, res.trajectory, model, interval=interval, title=title)
+    fig = plot_strobe(res.times, res.trajectory, model, interval=interval, title=title, world=world)
     return save_figure(fig, path)
 
 

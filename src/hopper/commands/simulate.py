@@ -400,12 +400,21 @@ def write_pictures(run: Run) -> list[Path]:
         return written
     times, states = run.plot_arrays()
     if o.strobe is not None:
-        fig = plot_strobe(times, states, run.model, interval=o.interval, title=run.title())
+        fig = plot_strobe(
+            times, states, run.model, interval=o.interval, title=run.title(), world=o.world
+        )
         written.append(save_figure(fig, o.strobe))
     if o.animate is not None:
         written.append(
             save_animation(
-                times, states, run.model, o.animate, fps=o.fps, speed=o.speed, title=run.title()
+                times,
+                states,
+                run.model,
+                o.animate,
+                fps=o.fps,
+                speed=o.speed,
+                title=run.title(),
+                world=o.world,
             )
         )
     return written

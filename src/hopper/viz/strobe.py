@@ -29,6 +29,7 @@ from hopper.io import atomic_path
 from hopper.params import ModelParams
 from hopper.state import N_STATE
 from hopper.viz.robot import RobotArtist, RobotGeometry, extent, robot_points
+from hopper.world import World, ground_heights, pack
 
 #: Fraction of the grey ramp reached at the last time: the darkest fill stays lighter than the
 #: black edges, so the last robot's outline is still visible.
@@ -124,10 +125,37 @@ def _limits(
     return x0 - margin, x1 + margin, min(y0, 0.0) - margin, y1 + margin
 
 
-def _draw_ground(ax: Axes, limits: tuple[float, float, float, float]) -> None:
+def _draw_ground(
+    ax: Axes, limits: tuple[float, float, float, float], world: World | None = None
+) -> None:
     y0 = limits[2]
-    ax.axhspan(min(y0, -0.05) - 10.0, 0.0, facecolor=GROUND_COLOR, edgecolor="none", zorder=0)
-    ax.axhline(0.0, color="black", linewidth=1.0, zorder=1)
+    bottom = min(y0, -0.05) - 10.0
+    if world is None or world.terrain is None:
+        ax.axhspan(bottom, 0.0, facecolor=GROUND_COLOR, edgecolor="none", zorder=0)
+        ax.axhline(0.0, color="black", linewidth=1.0, zorder=1)
+        return
+    # The terrain's profile h(x) (model.md §11), fine enough to show every ramp.
+    x = np.linspace(limits[0], limits[1], 4000)
+    h = ground_heights(x, pack(ModelParams(), World(terrain=world.terrain)))
+    ax.fill_between(x, bottom, h, facecolor=GROUND_COLOR, edgecolor="none", zorder=0)
+    ax.plot(x, h, color="black", linewidth=1.0, zorder=1)
+
+
+def _draw_pushes(
+    ax: Axes, t: np.ndarray, x: np.ndarray, finite: np.ndarray, params: ModelParams, world: World
+) -> None:
+    """An arrow at the COM for each push, its length proportional to dv (0.3 m per m/s)."""
+    for q in world.pushes:
+        ok = np.flatnonzero(finite & (t >= q.time))
+        if ok.size == 0:
+            continue
+        com = robot_points(x[ok[:1]], params).com[0]
+        ax.annotate(
+            f"push {q.dv:+g} m/s\nat {q.time:g} s", xy=(com[0], com[1]),
+            xytext=(com[0] - 0.3 * q.dv, com[1] + 0.25), fontsize="small", ha="center",
+            arrowprops={"arrowstyle": "->", "color": "tab:red", "linewidth": 1.5},
+            color="tab:red", zorder=50,
+        )  # fmt: skip
 
 
 def plot_strobe(
@@ -147,6 +175,7 @@ def plot_strobe(
     colorbar: bool = True,
     title: str | None = None,
     width: float = 8.0,
+    world: World | None = None,
 ) -> Figure:
     """Draw one run as a strobe: the robot every ``interval`` seconds, darker as time goes on.
 
@@ -167,6 +196,8 @@ def plot_strobe(
     colorbar : add a colour bar of time [s].
     title : axes title.
     width : width of a new figure [in]; its height follows the data's aspect ratio.
+    world : the terrain (drawn as the ground's profile) and pushes (arrows at the COM) of the
+        run (model.md §11); default flat ground.
 
     Returns
     -------
@@ -183,7 +214,9 @@ def plot_strobe(
     t_first, t_last = float(t[finite][0]), float(t[finite][-1])
     norm = Normalize(vmin=t_first, vmax=t_last if t_last > t_first else t_first + 1.0)
     ramp = time_colormap(cmap, max_shade)
-    _draw_ground(ax, limits)
+    _draw_ground(ax, limits, world)
+    if world is not None:
+        _draw_pushes(ax, t, x, finite, params, world)
     for k, i in enumerate(idx):
         # Later robots on top (zorder grows with time), each robot's parts kept together.
         robot = RobotArtist(
@@ -259,6 +292,7 @@ def save_animation(
     width: float = 6.0,
     dpi: int = 80,
     max_frames: int = MAX_FRAMES,
+    world: World | None = None,
 ) -> Path:
     """Write one run as an animated GIF (matplotlib's ``PillowWriter``); returns the path.
 
@@ -272,6 +306,7 @@ def save_animation(
     title : text above the axes.
     width, dpi : figure width [in] and resolution.
     max_frames : refuse to write more frames than this (``ValueError``).
+    world : terrain and pushes of the run (the ground's profile is drawn; default flat).
     """
     from matplotlib.animation import PillowWriter
 
@@ -285,7 +320,7 @@ def save_animation(
         )
     limits = _limits(x[finite], params, g)
     fig, ax = _new_figure(limits, width)
-    _draw_ground(ax, limits)
+    _draw_ground(ax, limits, world)
     ax.set_xlim(limits[0], limits[1])
     ax.set_ylim(limits[2], limits[3])
     ax.set_aspect("equal", adjustable="box")
