@@ -337,3 +337,16 @@ def test_segmented_rollouts_see_each_push_at_its_own_step() -> None:
     np.testing.assert_allclose(out.t_fall, ref.t_fall, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(out.final_state, ref.final_state)
     assert not np.array_equal(ref.final_state, flat.final_state)
+
+
+def test_view_refuses_a_map_made_off_flat_ground(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """The page draws flat ground and replays drops without pushes: it must not pass off
+    another experiment as the map's."""
+    m = tmp_path / "map"
+    argv = ["map", "--controller", "raibert", "--grid", "4x2", *QUICK, "--push", PUSH]
+    assert main([*argv, "--out", str(m)]) == 0
+    capsys.readouterr()
+    _fails(capsys, ["view", str(m), "--out", str(tmp_path / "page")], "DIR", "flat ground only")
+    assert not (tmp_path / "page").exists()

@@ -291,6 +291,14 @@ def run(args: argparse.Namespace) -> int:
     if any(m.shape != grid for m in maps):
         raise CLIError("DIR", args.dir, "its maps are on different grids")
     base = maps[0]
+    world = base.config.get("world") or {}
+    if world.get("terrain") or world.get("pushes"):
+        # The page draws flat ground and replays drops without pushes: it would show another
+        # experiment than the map's.
+        raise CLIError(
+            "DIR", args.dir, f"its map was made on {world.get('terrain_spec', 'terrain')} with "
+            f"{len(world.get('pushes') or [])} push(es); the page replays flat ground only"
+        )  # fmt: skip
     horizon = base.horizon
     dt = float(base.config.get("dt", 1e-4))
     try:
