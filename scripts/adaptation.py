@@ -4,9 +4,10 @@ The paper hopes its controller could be adjusted "to account for small changes i
 Given one condition of the robustness suite (a plant change or a step terrain), this trains PPO
 on that condition twice, from the same seed and budget:
 
-* ``fine-tune``: from a trained Stable-Baselines3 policy (``--start``, its actor and critic);
-* ``scratch``: the project's recipe from the start (behaviour cloning of the held Raibert
-  controller, then PPO; ``configs/ppo.toml``'s settings otherwise);
+* ``fine-tune``: from a trained Stable-Baselines3 policy (``--start``, its actor and critic),
+  with the settings of ``--config`` (default ``configs/ppo_upright_20s.toml``);
+* ``scratch``: the project's recipe from the start (``--scratch-config``, default
+  ``configs/ppo.toml``: behaviour cloning of the held Raibert controller, then PPO);
 
 and every ``--every`` simulated seconds measures ROS@T of the deterministic policy on the
 condition, from the suite's first ``--n`` frozen starts (recomputed for the changed plant), under
@@ -100,7 +101,14 @@ def main(argv: list[str] | None = None) -> int:
         default="learned",
         help="the same controller by name or weights file, for its nominal ROS",
     )
-    ap.add_argument("--config", default="configs/ppo.toml", help="the recipe (ppo section)")
+    ap.add_argument(
+        "--config",
+        default="configs/ppo_upright_20s.toml",
+        help="fine-tuning settings (ppo section)",
+    )
+    ap.add_argument(
+        "--scratch-config", default="configs/ppo.toml", help="the recipe from scratch (ppo section)"
+    )
     ap.add_argument("--budget", type=float, default=30000.0, help="simulated seconds per run")
     ap.add_argument("--every", type=float, default=10000.0, help="simulated s between measures")
     ap.add_argument("--n", type=int, default=300, help="frozen starts per measure")
@@ -116,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--condition: pushes are not a plant or terrain change")
     base = tomllib.loads(Path(args.config).read_text())["ppo"]
     base.update(sim_seconds=args.budget, seed=args.seed)
+    scratch = tomllib.loads(Path(args.scratch_config).read_text())["ppo"]
+    scratch.update(sim_seconds=args.budget, seed=args.seed)
 
     from hopper.commands.common import resolve_controller  # the CLI's own controller names
 
@@ -138,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         if label == "fine-tune":
             s = _settings(base, condition, warm_start=str(Path(args.start).resolve()))
         elif label == "scratch":
-            s = _settings(base, condition)
+            s = _settings(scratch, condition)
         else:
             ap.error(f"--runs: {label!r}; allowed fine-tune, scratch")
         runs[label] = _train(label, s, args, condition)
