@@ -87,6 +87,23 @@ def check_count(option: str, n: int, what: str = "starts", *, value: Any = None)
 # --------------------------------------------------------------------------- outputs
 
 
+#: What to install when an optional extra is missing.
+DASK_EXTRA = 'needs the optional extra "dask": pip install "hopper[dask]"'
+
+
+def require_dask(option: str, value: Any) -> None:
+    """Raise :class:`CLIError` naming ``option`` unless dask.distributed imports.
+
+    Call it before anything is simulated, so a missing extra fails in an instant.
+    """
+    try:
+        from hopper.evaluate.dask_backend import _require_distributed
+
+        _require_distributed()
+    except ImportError:
+        raise CLIError(option, value, DASK_EXTRA) from None
+
+
 def _probe_directory(option: str, path: Path, directory: Path) -> None:
     """Raise :class:`CLIError` unless a file can be created in the existing ``directory``."""
     try:

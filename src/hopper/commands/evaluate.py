@@ -43,6 +43,7 @@ from hopper.commands.common import (
     check_output_dir,
     model_from_args,
     positive_float,
+    require_dask,
     resolve_controller,
     warn,
     world_from_args,
@@ -231,12 +232,9 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
             raise CLIError("--scheduler", args.scheduler, "needs --backend dask")
         yield None
         return
-    try:
-        from hopper.evaluate.dask_backend import DaskBackend
-    except ImportError:
-        raise CLIError(
-            "--backend", "dask", 'needs the dask extra: pip install "hopper[dask]"'
-        ) from None
+    require_dask("--backend", "dask")
+    from hopper.evaluate.dask_backend import DaskBackend
+
     try:
         backend = DaskBackend(args.scheduler or None, workers=args.threads or None)
     except ConnectionError as exc:

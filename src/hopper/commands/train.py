@@ -26,6 +26,7 @@ from hopper.commands.common import (
     check_output_dir,
     output_lock,
     refuse_world_options,
+    require_dask,
 )
 
 _DESCRIPTION = textwrap.fill(
@@ -178,10 +179,17 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("--resume", str(args.out), "no checkpoint in this run directory")
     out = check_output_dir("--out", args.out, command="train")
     if not args.resume:
-        _cli_config(args, None)  # the whole configuration, before the directory is made
+        # The whole configuration, and the extra its backend needs, before the directory is made.
+        _require_backend(args, _cli_config(args, None))
     # One run at a time in a run directory: a second gets an error, not mixed files.
     with output_lock("--out", out):
         return _run(args, out)
+
+
+def _require_backend(args: argparse.Namespace, cfg: Any) -> None:
+    """Exit 2 before any simulation if the configuration's backend needs a missing extra."""
+    if cfg.run.backend == "dask":
+        require_dask("--backend" if args.backend else "config key run.backend", "dask")
 
 
 def _run(args: argparse.Namespace, out: Path) -> int:
@@ -214,6 +222,7 @@ def _run(args: argparse.Namespace, out: Path) -> int:
             raise CLIError(
                 "--out", str(out), "holds a run already; use --resume or another directory"
             )
+    _require_backend(args, cfg)
     progress = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
     trainer = Trainer(cfg, out, progress=progress)
     if args.resume:
