@@ -228,6 +228,33 @@ def test_cli_map_and_redraw(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert (tmp_path / "redraw" / "map.png").read_bytes() == (out / "map.png").read_bytes()
 
 
+def test_cli_map_at_full_resolution_over_a_short_horizon(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The default grid, 180 x 90 cells, at dt = 2e-4 s (what the slow tests above run for
+    # 5 s), over 10 ms: the whole pipeline at full resolution in seconds.
+    out = tmp_path / "full"
+    argv = ["map", "--controller", "raibert", "--dt", "2e-4", "--horizon", "0.01",
+            "--threads", "1", "--out", str(out), "--json"]  # fmt: skip
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["grid"] == [180, 90] and summary["cells"] == 16_200
+    m = load_map(out)
+    phi, alpha = grid_angles(180, 90)
+    np.testing.assert_array_equal(m.body_angle, phi)
+    np.testing.assert_array_equal(m.hip_angle, alpha)
+    assert np.diff(phi) == pytest.approx(2 * np.pi / 180) and phi[0] == pytest.approx(
+        -np.pi + np.pi / 180
+    )
+    assert m.shape == (180, 90) and m.t_fall.shape == (180, 90) and m.config["dt"] == 2e-4
+    rng = np.random.default_rng(1)
+    for i, j in zip(rng.integers(0, 180, 4), rng.integers(0, 90, 4), strict=True):
+        r = simulate(drop_states(*m.cell_angles(i, j)), RAIBERT, dt=2e-4, horizon=0.01)
+        assert r.t_fall == m.t_fall[i, j] and (not r.fell) == m.success[i, j]
+    for name in ("map.png", "map_tf.png"):
+        _check_picture(out / name)
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
