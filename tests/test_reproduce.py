@@ -78,6 +78,13 @@ def test_smoke_writes_every_piece(smoke_run: Path) -> None:
     assert "--weights trained.npz" in commands["map"]
     for text in (md, *commands.values()):
         assert str(d) not in text and str(d.resolve()) not in text
+    # So do the files the report names: the trained weights by their name, the shipped ones
+    # by their place in the package.
+    text = (d / "report.json").read_text()
+    assert '"weights_file": "trained.npz"' in text
+    assert '"weights_file": "hopper/data/learned.npz"' in text
+    source_tree = Path(__file__).resolve().parents[1]
+    assert str(d.resolve()) not in text and str(source_tree) not in text
 
 
 def test_smoke_figures_match_direct_simulation(smoke_run: Path) -> None:

@@ -106,6 +106,9 @@ def test_smoke_configuration_trains_end_to_end(
     assert cfg == load_config(SMOKE)
     report = json.loads((out / "report.json").read_text())
     assert set(report["results"]) == {"raibert", "pretrained", "learned"}
+    # Files are named relative to the run directory.
+    assert report["learning_curve"] == "learning_curve.png"
+    assert str(tmp_path) not in (out / "report.json").read_text()
     # The reported ROS is what the controllers do on the first n frozen starts, re-simulated
     # here independently of the run.
     from hopper.controllers import make_controller

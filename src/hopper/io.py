@@ -23,6 +23,34 @@ import numpy as np
 import hopper
 
 
+def report_path(path: str | os.PathLike[str], base: str | os.PathLike[str] | None = None) -> str:
+    """``path`` as a report or a configuration file records it: the same on every machine.
+
+    * a path under ``base`` (the output directory): relative to it, e.g. ``trained.npz``;
+    * a file of the installed package (the shipped weights): ``hopper/data/learned.npz``;
+    * any other relative path: as given (relative to where the command ran);
+    * an absolute path under the current directory: relative to that;
+    * any other absolute path: its file name alone (another machine's directories mean nothing
+      here; the SHA-256 recorded next to a file identifies it).
+    """
+    p = Path(path)
+    absolute = Path(os.path.abspath(p))
+    if base is not None:
+        root = Path(os.path.abspath(base))
+        if absolute.is_relative_to(root):
+            return absolute.relative_to(root).as_posix()
+    package = Path(hopper.__file__).resolve().parent
+    resolved = absolute.resolve()
+    if resolved.is_relative_to(package):
+        return (Path(package.name) / resolved.relative_to(package)).as_posix()
+    if not p.is_absolute():
+        return p.as_posix()
+    cwd = Path.cwd()
+    if absolute.is_relative_to(cwd):
+        return absolute.relative_to(cwd).as_posix()
+    return p.name
+
+
 def provenance() -> dict[str, Any]:
     """Package version, Python/NumPy/numba versions, host and time, for every output file."""
     import numba

@@ -67,7 +67,15 @@ from hopper.analysis.ros import (
 )
 from hopper.controllers import Controller, RaibertController
 from hopper.integrate import CRITERIA
-from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
+from hopper.io import (
+    provenance,
+    read_json,
+    read_npz,
+    report_path,
+    to_json,
+    write_json,
+    write_npz,
+)
 from hopper.params import ModelParams, preset
 
 __all__ = [
@@ -636,9 +644,10 @@ def _controllers(ctx: _Context) -> list[_Named]:
     ):
         d = {**c.to_dict(), "label": label}
         if f is not None:
-            # The trained file is named relative to the output directory, so that the step
-            # hashes do not change when the directory is moved.
-            d["weights_file"] = f.name if label == TRAINED else str(f)
+            # Named relative to the output directory (the trained file) or to the package
+            # (the shipped one), so that the step hashes and the report do not change when the
+            # directory or the source tree is moved.
+            d["weights_file"] = report_path(f, ctx.out)
             d["weights_sha256"] = _sha256(f)
         out.append(_Named(label, c, f, d))
     return out

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from hopper.initial_conditions import HIP_ANGLE_RANGE, drop_states
+from hopper.io import report_path
 from hopper.params import ModelParams
 
 COLUMNS = ("body_angle", "hip_angle")
@@ -57,7 +58,12 @@ class Starts:
         return int(np.count_nonzero((self.hip_angle < lo) | (self.hip_angle > hi)))
 
     def describe(self) -> dict[str, Any]:
-        return {"source": "file", "file": str(self.path), "n": self.n, "sha256": self.sha256}
+        return {
+            "source": "file",
+            "file": report_path(self.path),
+            "n": self.n,
+            "sha256": self.sha256,
+        }
 
 
 def _read_npz(p: Path) -> dict[str, np.ndarray]:

@@ -844,7 +844,8 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
     try:
         from hopper.viz.learning import plot_learning_curve
 
-        plot_path = str(plot_learning_curve(tr.log_path, tr.out / "learning_curve.png"))
+        # Named relative to the run directory, as every file of the report.
+        plot_path = plot_learning_curve(tr.log_path, tr.out / "learning_curve.png").name
     except ValueError as exc:  # an empty log (no optimisation stage ran): no curve
         plot_path = None
         tr_note = str(exc)

@@ -29,7 +29,7 @@ from hopper.analysis.ros import (
     revolution_counts,
 )
 from hopper.controllers import Controller
-from hopper.io import atomic_path, provenance, to_json, write_json, write_npz
+from hopper.io import atomic_path, provenance, report_path, to_json, write_json, write_npz
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,7 +45,7 @@ class NamedController:
         d = self.controller.to_dict()
         d["label"] = self.label
         if self.weights is not None:
-            d["weights_file"] = self.weights
+            d["weights_file"] = report_path(self.weights)
             d["weights_sha256"] = self.weights_sha256
         return d
 

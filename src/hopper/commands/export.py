@@ -21,7 +21,7 @@ import numpy as np
 from hopper.analysis.ros import json_ready
 from hopper.commands.common import CLIError, add_controller_options, warn
 from hopper.controllers import MlpController, NetworkController
-from hopper.io import to_json
+from hopper.io import report_path, to_json
 
 FORMATS = ("onnx",)
 
@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         _, _, meta = load_any_weights(nc.weights)
     source = {
         "label": nc.label,
-        "weights_file": nc.weights,
+        "weights_file": None if nc.weights is None else report_path(nc.weights),
         "weights_sha256": nc.weights_sha256,
     }
     try:

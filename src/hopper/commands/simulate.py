@@ -46,7 +46,7 @@ from hopper.integrate import (
     record_every_for,
     simulate,
 )
-from hopper.io import provenance, to_json, write_json, write_npz
+from hopper.io import provenance, report_path, to_json, write_json, write_npz
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
 
@@ -234,7 +234,7 @@ class Run:
             "min_body_height": float(r.min_body_height),
             "body_clear": bool(r.min_body_height > 0),
             "controller": o.controller_name,
-            "weights": o.weights,
+            "weights": None if o.weights is None else report_path(o.weights),
             "body_angle": o.body_angle,
             "hip_angle": o.hip_angle,
             "dt": o.dt,
@@ -261,7 +261,7 @@ class Run:
         """The resolved configuration: enough to rerun exactly, with provenance."""
         controller = self.controller.to_dict()
         if self.options.weights is not None:
-            controller["weights_file"] = str(self.options.weights)
+            controller["weights_file"] = report_path(self.options.weights)
             controller["weights_sha256"] = hashlib.sha256(
                 Path(self.options.weights).read_bytes()
             ).hexdigest()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -74,11 +75,15 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def controller_from_description(desc: dict[str, Any], overrides: dict[str, str]) -> Controller:
+def controller_from_description(
+    desc: dict[str, Any], overrides: dict[str, str], near: Sequence[Path] = ()
+) -> Controller:
     """Rebuild a map's controller from its saved description (``ValueError`` if impossible).
 
-    Weights are looked up in ``overrides`` (by label), then the recorded ``weights_file``, then
-    the shipped weight files, each accepted only if its SHA-256 is the recorded one.
+    Weights are looked up in ``overrides`` (by label), then the recorded ``weights_file`` (as
+    it is, then under each directory of ``near``: reports name files relative to their output
+    directory), then the shipped weight files, each accepted only if its SHA-256 is the
+    recorded one.
     """
     from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
 
@@ -92,7 +97,8 @@ def controller_from_description(desc: dict[str, Any], overrides: dict[str, str])
     if name not in ("network", "mlp"):
         raise ValueError(f"controller {label!r} ({name}) cannot be rebuilt")
     want = desc.get("weights_sha256")
-    candidates = [Path(desc["weights_file"])] if desc.get("weights_file") else []
+    recorded = desc.get("weights_file")
+    candidates = [Path(recorded), *(d / recorded for d in near)] if recorded else []
     if want is not None:
         candidates += [shipped_weights_path(n) for n in sorted(SHIPPED_WEIGHTS)]
     elif label in SHIPPED_WEIGHTS:
@@ -316,13 +322,16 @@ def run(args: argparse.Namespace) -> int:
     cache = out.with_name(out.stem + "_drops")
 
     entries = _panels(maps, report)
+    # Where the files a map names relative to its output directory may be.
+    top = root if root.is_dir() else root.parent
+    near = [top, *list(top.parents)[:2]]
     which = {id(s): m for m in maps for s in (m.success, m.success_b) if s is not None}
     panels: list[MapPanel] = []
     for label, desc, success, t_fall in entries:
         replays = None
         if not args.no_drops:
             try:
-                controller = controller_from_description(desc, overrides)
+                controller = controller_from_description(desc, overrides, near)
             except ValueError as exc:
                 raise CLIError("--weights", "(missing)", str(exc)) from None
             replays = _drops(label, desc, controller, which[id(success)], model, args, cache)
