@@ -54,7 +54,7 @@ import numpy as np
 
 from hopper.commands.common import CLIError
 from hopper.config import METHOD_SECTIONS, ConfigError, TrainConfig, diff_keys, load_config
-from hopper.io import atomic_path, provenance, read_json, write_json
+from hopper.io import atomic_path, provenance, read_json, report_path, write_json
 from hopper.train import plan_stages
 from hopper.weights import load_weights
 
@@ -261,12 +261,15 @@ class Plan:
     def pretrain_dir(self, seed: int) -> Path:
         return self.opts.out / "pretrain" / f"seed-{seed}"
 
-    def method_overrides(self, method: str, seed: int) -> list[str]:
+    def method_overrides(self, method: str, seed: int, *, shown: bool = False) -> list[str]:
+        """The run's overrides; ``shown``: with the starting weights named as results.json
+        records paths (:func:`shown_path`), not by the absolute path the run is given."""
         pre = (self.pretrain_dir(seed) / "pretrained.npz").resolve()
+        path = shown_path(pre, self.opts.out) if shown else str(pre)
         return [
             *self.method_sets[method],
             f"run.seed={seed}",
-            f"pretrain.weights={json.dumps(str(pre))}",
+            f"pretrain.weights={json.dumps(path)}",
         ]
 
     def method_config(self, method: str, seed: int) -> TrainConfig:
@@ -277,6 +280,16 @@ class Plan:
 
     def pretrain_config(self, seed: int) -> TrainConfig:
         return _load(self.pretrain_file, self.pretrain_overrides(seed))
+
+
+def shown_path(path: Path, out: Path) -> str:
+    """How results.json names a path, the same on every machine: relative to ``out`` or to the
+    source tree when inside one, else as :func:`hopper.io.report_path` names it."""
+    resolved = Path(path).resolve()
+    for base in (Path(out).resolve(), ROOT):
+        if resolved.is_relative_to(base):
+            return resolved.relative_to(base).as_posix()
+    return report_path(path)
 
 
 def make_plan(opts: Options) -> Plan:
@@ -567,10 +580,11 @@ def gather_run(plan: Plan, ev: Evaluator, method: str, seed: int) -> dict[str, A
             for s in tr["stages"]
             if s["stage"] != "pretrain"
         ],
-        "config_file": str(plan.files[method]),
-        "overrides": plan.method_overrides(method, seed),
-        "resolved_config": str(d / "config.json"),
-        "run_dir": str(d),
+        # Paths relative to --out (the runs) or to the source tree (the configurations).
+        "config_file": shown_path(plan.files[method], plan.opts.out),
+        "overrides": plan.method_overrides(method, seed, shown=True),
+        "resolved_config": shown_path(d / "config.json", plan.opts.out),
+        "run_dir": shown_path(d, plan.opts.out),
         "provenance_version": cfg.get("provenance", {}).get("version"),
     }
 
@@ -762,7 +776,7 @@ def run(opts: Options) -> dict[str, Any]:
             "workers": opts.workers,
             "backend": opts.backend,
             "sets": list(opts.sets),
-            "config_dir": str(opts.config_dir),
+            "config_dir": shown_path(opts.config_dir, opts.out),
         },
         "eval": {"set": ev.set_info, "horizon": opts.eval_horizon, "dt": opts.eval_dt},
         "training_note": (

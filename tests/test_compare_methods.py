@@ -72,11 +72,20 @@ def test_every_run_starts_from_the_same_pretrained_weights(done: Path) -> None:
     assert [(r["method"], r["seed"]) for r in res["runs"]] == [("paper", 0), ("cma-es", 0)]
     w0, _, _ = load_weights(done / "pretrain" / "seed-0" / "pretrained.npz")
     for r in res["runs"]:
-        w, _, meta = load_weights(Path(r["run_dir"]) / "pretrained.npz")
+        w, _, meta = load_weights(done / r["run_dir"] / "pretrained.npz")
         assert np.array_equal(w, w0)
         assert meta["training"]["source"] == "weights file"
         assert r["curve"][0]["kind"] == "pretrained" and r["curve"][0]["simulations"] == 0
     assert len({r["curve"][0]["weights_sha256"] for r in res["runs"]}) == 1
+    # Paths are named relative to --out (the runs) or the source tree (the configurations).
+    assert res["options"]["config_dir"] == "configs/compare"
+    paper = res["runs"][0]
+    assert paper["run_dir"] == "runs/paper/seed-0"
+    assert paper["resolved_config"] == "runs/paper/seed-0/config.json"
+    assert paper["config_file"] == "configs/compare/paper.toml"
+    assert 'pretrain.weights="pretrain/seed-0/pretrained.npz"' in paper["overrides"]
+    text = (done / "results.json").read_text()
+    assert str(done) not in text and str(done.resolve()) not in text and str(ROOT) not in text
 
 
 def test_curves_are_evaluations_of_the_saved_weights(done: Path) -> None:
@@ -90,7 +99,7 @@ def test_curves_are_evaluations_of_the_saved_weights(done: Path) -> None:
     assert res["raibert"]["successes"] == successes(RaibertController())
     assert res["eval"]["set"]["used"] == N_EVAL
     for r in res["runs"]:
-        d = Path(r["run_dir"])
+        d = done / r["run_dir"]
         report = _read(d / "report.json")["training"]
         log = [json.loads(s) for s in (d / "log.jsonl").read_text().splitlines()]
         batches = [x for x in log if x["event"] == "batch"]
