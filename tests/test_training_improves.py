@@ -20,9 +20,17 @@ what this seed measured (``Run.measured``):
 
 Half, so that a method that stops learning fails while a change in the last bits of the
 arithmetic does not.  The runs are deterministic (simulation budgets, seeded generators): on
-this code they reproduce the measured figures to the last digit shown.  Each stage has a
-simulation budget (twice what it uses when the method stops on its own), so that a broken
-optimiser that never stops still ends; the test checks which criterion stopped the stage.
+this code they reproduce the measured figures to the last digit shown.  Every stage has a
+simulation budget, so that a broken optimiser that never stops still ends (the line search,
+OpenAI-ES and ARS stop on their own at half of it; CMA-ES and the simplex stop on it, as the
+stages of configs/paper.toml do), and the test checks which criterion stopped the stage.
+
+Seed 0 everywhere but the simplex: with seed 1 the simplex's iterations improve on its
+initial vertices within the budget (+0.30 s), with seed 0 they do not (the best vertex stays
+the best of the initial simplex, +0.73 s over the start), so only seed 1 tests its steps.
+Breaking any optimiser's step makes its test fail: with ``tell`` doing nothing every run stops
+on its budget with nothing learned; with the losses told in a shuffled order every method
+misses at least one of its margins (checked when the margins were set).
 """
 
 from __future__ import annotations
