@@ -158,3 +158,29 @@ def test_bad_input(
     argv = ["robustness", "--controller", "raibert", *extra, "--out", str(out)]
     _fails(capsys, argv, option, text)
     assert not out.exists()
+
+
+def test_merge_puts_measurements_side_by_side(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    common = ["--n", str(N), "--horizon", "1", "--dt", "5e-4", "--threads", "1",
+              "--conditions", "nominal,K_G-20%"]  # fmt: skip
+    a, b, both = tmp_path / "a", tmp_path / "b", tmp_path / "both"
+    assert main(["robustness", "--controller", "raibert", *common, "--out", str(a)]) == 0
+    assert main(["robustness", "--controller", "learned", *common, "--out", str(b)]) == 0
+    argv = ["robustness", "--merge", str(a), "--merge", str(b), "--rename", "learned=new",
+            "--out", str(both)]  # fmt: skip
+    assert main(argv) == 0
+    capsys.readouterr()
+    doc = json.loads((both / "robustness.json").read_text())
+    assert list(doc["results"]) == ["raibert", "new"]
+    one = json.loads((b / "robustness.json").read_text())
+    assert doc["results"]["new"] == one["results"]["learned"]
+    assert "| K_G-20% |" in (both / "robustness.md").read_text()
+    # Measurements of another n cannot be merged.
+    other = tmp_path / "other"
+    common[1] = str(N + 1)
+    assert main(["robustness", "--controller", "raibert", *common, "--out", str(other)]) == 0
+    capsys.readouterr()
+    bad = ["robustness", "--merge", str(a), "--merge", str(other), "--out", str(tmp_path / "x")]
+    _fails(capsys, bad, "--merge", "differ")

@@ -40,7 +40,7 @@ from hopper.commands.common import (
 from hopper.commands.evaluate import check_numerics, controller_from_spec
 from hopper.evalset import EVAL_SET_SIZE, load_eval_set
 from hopper.integrate import CRITERIA
-from hopper.io import provenance, write_json
+from hopper.io import provenance, read_json, write_json
 
 #: Default starts per condition: the 95% Wilson half-width is about ±1.9 points at ROS = 90%
 #: (±3.1 points at 50%).
@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         description=__doc__.split("\n\n")[0].replace("``", "") if __doc__ else None,
     )
     p.add_argument(
-        "--controller", action="append", required=True, metavar="NAME_OR_FILE",
+        "--controller", action="append", default=None, metavar="NAME_OR_FILE",
         help="a controller name (raibert, learned, learned-com, paper-learned, ...) or a "
         "weights file FILE.npz; repeat for more controllers, side by side",
     )  # fmt: skip
@@ -77,8 +77,43 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="only these conditions of the suite (names or patterns such as steps-*, "
         "random-*, M*; default: all 41)",
     )  # fmt: skip
+    p.add_argument(
+        "--merge", action="append", default=None, metavar="DIR",
+        help="instead of measuring: put the controllers of earlier measurements (their --out "
+        "directories, same suite, n, horizon and dt) side by side; repeatable",
+    )  # fmt: skip
+    p.add_argument(
+        "--rename", action="append", default=[], metavar="OLD=NEW",
+        help="with --merge: relabel a controller, e.g. learned='learned (first stage)'",
+    )  # fmt: skip
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
+
+
+def _merge(args: argparse.Namespace) -> int:
+    if args.controller:
+        raise CLIError("--merge", args.merge[0], "measures nothing: give no --controller")
+    renames: dict[str, str] = {}
+    for text in args.rename:
+        old, eq, new = text.partition("=")
+        if not eq or not old or not new:
+            raise CLIError("--rename", text, "expected OLD=NEW")
+        renames[old] = new
+    docs = []
+    for d in args.merge:
+        try:
+            docs.append(read_json(Path(d) / JSON_FILE))
+        except (OSError, ValueError) as exc:
+            raise CLIError("--merge", d, f"no readable {JSON_FILE} ({exc})") from None
+    try:
+        doc = merge_measurements(docs, renames)
+    except (ValueError, KeyError) as exc:
+        raise CLIError("--merge", ",".join(args.merge), str(exc)) from None
+    out = check_output_dir("--out", args.out, command="robustness")
+    with output_lock("--out", out):
+        write_robustness(doc, out)
+    print(f"wrote {out / JSON_FILE}, robustness.md, robustness.html, {PICTURE}")
+    return 0
 
 
 def _controllers(specs: list[str]) -> list[NamedController]:
@@ -163,6 +198,12 @@ def _progress_line(
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.merge:
+        return _merge(args)
+    if not args.controller:
+        raise CLIError("--controller", None, "give at least one controller (or --merge DIR)")
+    if args.rename:
+        raise CLIError("--rename", args.rename[0], "applies to --merge only")
     controllers = _controllers(args.controller)
     check_count("--n", args.n)
     if args.n > EVAL_SET_SIZE:
@@ -229,15 +270,51 @@ def _measure(
         "controllers": [nc.describe() for nc in controllers],
         "results": results,
     }
-    doc = json_ready(doc)
+    write_robustness(json_ready(doc), out)
+    print(f"hopper robustness: {total} evaluations in {wall:.0f} s ({wall / 60:.1f} min)")
+    print(f"wrote {out / JSON_FILE}, robustness.md, robustness.html, {PICTURE}")
+    return 0
+
+
+def write_robustness(doc: dict[str, Any], out: Path) -> None:
+    """Write a measurement's JSON, its page (markdown and HTML) and its picture into ``out``."""
+    from hopper.viz.maps import save_figure
+    from hopper.viz.robustness import plot_robustness
+
     write_json(out / JSON_FILE, doc)
     blocks = page_blocks(doc)
     write_text(out / "robustness.md", to_markdown(blocks))
     write_text(out / "robustness.html", to_html(blocks, f"Robustness suite v{SUITE_VERSION}"))
-    from hopper.viz.maps import save_figure
-    from hopper.viz.robustness import plot_robustness
-
     save_figure(plot_robustness(doc), out / PICTURE)
-    print(f"hopper robustness: {total} evaluations in {wall:.0f} s ({wall / 60:.1f} min)")
-    print(f"wrote {out / JSON_FILE}, robustness.md, robustness.html, {PICTURE}")
-    return 0
+
+
+def merge_measurements(
+    docs: list[dict[str, Any]], renames: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """One measurement from several made on the same suite, starts, n, horizon and dt, their
+    controllers side by side (``renames`` relabels them); ``ValueError`` if they differ."""
+    if not docs:
+        raise ValueError("nothing to merge")
+    renames = renames or {}
+    keys = ("n", "horizon", "dt", "integrator")
+    first = docs[0]
+    merged = {**first, "results": {}, "controllers": [], "merged_from": []}
+    for d in docs:
+        same = all(d["config"][k] == first["config"][k] for k in keys)
+        if (
+            not same
+            or d["suite"]["version"] != first["suite"]["version"]
+            or (d["config"]["starts"]["sha256"] != first["config"]["starts"]["sha256"])
+        ):
+            raise ValueError("the measurements differ in suite, starts, n, horizon or dt")
+        names = [c["name"] for c in first["suite"]["conditions"]]
+        if [c["name"] for c in d["suite"]["conditions"]] != names:
+            raise ValueError("the measurements cover different conditions")
+        merged["merged_from"].append(d["config"].get("provenance"))
+        for desc in d["controllers"]:
+            label = renames.get(desc["label"], desc["label"])
+            if label in merged["results"]:
+                raise ValueError(f"controller {label!r} appears twice; rename one")
+            merged["controllers"].append({**desc, "label": label})
+            merged["results"][label] = d["results"][desc["label"]]
+    return merged
