@@ -13,6 +13,7 @@ _TESTS = str(Path(__file__).resolve().parent)
 if _TESTS not in sys.path:
     sys.path.insert(0, _TESTS)
 
+import hopper.integrate  # noqa: E402
 from hopper.params import ModelParams, preset  # noqa: E402
 
 
@@ -26,3 +27,14 @@ def tedrake() -> ModelParams:
 def raibert1984() -> ModelParams:
     """Raibert's anchored 2-D ground with his damping values (``raibert1984`` preset)."""
     return preset("raibert1984")
+
+
+@pytest.fixture
+def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Any simulation is a failure: bad input must be reported before anything runs."""
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a simulation ran before the bad input was reported")
+
+    monkeypatch.setattr(hopper.integrate, "_simulate_serial", refuse)
+    monkeypatch.setattr(hopper.integrate, "_simulate_threaded", refuse)

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import hopper.integrate
 from hopper.cli import main
 from hopper.commands.common import MAX_HORIZON, MAX_STARTS, MAX_STEPS, output_lock
 from hopper.config import load_config
@@ -31,14 +30,8 @@ linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ne
 
 
 @pytest.fixture(autouse=True)
-def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Any simulation in this file is a failure: every check must come first."""
-
-    def refuse(*args: object, **kwargs: object) -> None:
-        raise AssertionError("a simulation ran before the bad input was reported")
-
-    monkeypatch.setattr(hopper.integrate, "_simulate_serial", refuse)
-    monkeypatch.setattr(hopper.integrate, "_simulate_threaded", refuse)
+def _no_simulation_here(no_simulation: None) -> None:
+    """Any simulation in this file is a failure: every check must come first (conftest)."""
 
 
 def _fails(capsys: pytest.CaptureFixture[str], argv: list[str], option: str, text: str) -> str:

@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-import hopper.integrate
 from hopper.analysis.ceiling import CeilingSettings, rollout
 from hopper.cli import main
 from hopper.controllers import HeldControls, RaibertController
@@ -25,35 +24,13 @@ from hopper.io import read_json, read_npz
 from hopper.params import ModelParams
 from hopper.state import com_position
 from hopper.world import Push, StepTerrain, World
+from test_bad_input import _fails
 
 DROP = ["--controller", "raibert", "--body-angle", "0.3", "--hip-angle", "-0.6"]
 #: Short runs: 1 s at dt = 5e-4 is 2,000 steps.
 QUICK = ["--horizon", "1", "--dt", "5e-4", "--threads", "1"]
 TERRAIN = "steps:height=0.05,width=0.5,seed=1"
 PUSH = "0.5:1.0"
-
-
-def _fails(capsys: pytest.CaptureFixture[str], argv: list[str], option: str, text: str) -> str:
-    """``argv`` exits 2 with exactly one stderr line naming ``option`` and containing ``text``."""
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith(f"hopper {argv[0]}: error: {option} "), lines[0]
-    assert text in lines[0], lines[0]
-    assert "Traceback" not in err
-    return lines[0]
-
-
-@pytest.fixture
-def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Any simulation is a failure: a bad value must be reported first."""
-
-    def refuse(*args: object, **kwargs: object) -> None:
-        raise AssertionError("a simulation ran before the bad input was reported")
-
-    monkeypatch.setattr(hopper.integrate, "_simulate_serial", refuse)
-    monkeypatch.setattr(hopper.integrate, "_simulate_threaded", refuse)
 
 
 # --------------------------------------------------------------------------- bad input

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import hopper.integrate
 from hopper.analysis.robustness import (
     BASE_PLANT,
     PARAMETERS,
@@ -141,19 +140,14 @@ def test_command_writes_the_four_files(tmp_path: Path, capsys: pytest.CaptureFix
         (["--dt", "0"], "--dt", "positive"),
     ],
 )
+@pytest.mark.usefixtures("no_simulation")
 def test_bad_input(
     capsys: pytest.CaptureFixture[str],
-    monkeypatch: pytest.MonkeyPatch,
     tmp_path: Path,
     extra: list[str],
     option: str,
     text: str,
 ) -> None:
-    def refuse(*args: object, **kwargs: object) -> None:
-        raise AssertionError("a simulation ran before the bad input was reported")
-
-    monkeypatch.setattr(hopper.integrate, "_simulate_serial", refuse)
-    monkeypatch.setattr(hopper.integrate, "_simulate_threaded", refuse)
     out = tmp_path / "out"
     argv = ["robustness", "--controller", "raibert", *extra, "--out", str(out)]
     _fails(capsys, argv, option, text)
