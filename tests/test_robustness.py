@@ -126,6 +126,10 @@ def test_command_writes_the_four_files(tmp_path: Path, capsys: pytest.CaptureFix
         assert s["ros_ci_low"] <= s["ros"] <= s["ros_ci_high"]
     md = (out / "robustness.md").read_text()
     assert "## upright@1s" in md and "## com@1s" in md and "| M+20% |" in md
+    # The summary: nominal, then the worst condition of each kind (one of each here).
+    worst = doc["results"]["learned"]["M+20%"]["criteria"]["upright"]["ros"]
+    assert "| upright | worst parameter | " in md and f"{100 * worst:.1f}% (M+20%)" in md
+    assert "| com | worst terrain |" in md
     assert "<table>" in (out / "robustness.html").read_text()
 
 

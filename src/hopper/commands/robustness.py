@@ -165,6 +165,15 @@ def page_blocks(doc: dict[str, Any]) -> list[Block]:
             f"ROS 90% the interval is [{100 * lo:.1f}, {100 * hi:.1f}].",
         ),
     ]
+    blocks += [
+        Block("heading", "Summary: the nominal row and the worst condition of each kind"),
+        Block(
+            "para",
+            "Per controller and criterion: ROS on the nominal plant, then the lowest ROS over "
+            "each kind of condition, with the condition that gives it.",
+        ),
+        Block("table", header=("criterion", "kind", *labels), rows=summary_rows(doc)),
+    ]
     for crit in TABLE_CRITERIA:
         rows = tuple(
             (
@@ -183,6 +192,30 @@ def page_blocks(doc: dict[str, Any]) -> list[Block]:
         ]
     blocks.append(Block("image", "ROS per condition, 95% Wilson intervals", src=PICTURE))
     return blocks
+
+
+def summary_rows(doc: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
+    """Rows ``(criterion, kind, cell per controller)``: the nominal ROS, then for each kind of
+    condition (one parameter, random plant, terrain, push) the lowest ROS and where."""
+    labels = list(doc["results"])
+    kinds: dict[str, list[str]] = {}
+    for c in doc["suite"]["conditions"]:
+        kinds.setdefault(c["kind"], []).append(c["name"])
+    rows = []
+    for crit in TABLE_CRITERIA:
+        for kind, names in kinds.items():
+            cells = []
+            for lab in labels:
+                res = doc["results"][lab]
+                have = [n for n in names if crit in res.get(n, {}).get("criteria", {})]
+                if not have:
+                    cells.append("–")
+                    continue
+                worst = min(have, key=lambda n: res[n]["criteria"][crit]["ros"])
+                cell = f"{100 * res[worst]['criteria'][crit]['ros']:.1f}%"
+                cells.append(cell if kind == "nominal" else f"{cell} ({worst})")
+            rows.append((crit, kind if kind == "nominal" else f"worst {kind}", *cells))
+    return tuple(rows)
 
 
 def _progress_line(
