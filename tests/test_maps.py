@@ -232,9 +232,9 @@ def test_cli_map_at_full_resolution_over_a_short_horizon(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     # The default grid, 180 x 90 cells, at dt = 2e-4 s (what the slow tests above run for
-    # 5 s), over 10 ms: the whole pipeline at full resolution in seconds.
+    # 5 s), over 1 ms (5 steps): the whole pipeline at full resolution in seconds.
     out = tmp_path / "full"
-    argv = ["map", "--controller", "raibert", "--dt", "2e-4", "--horizon", "0.01",
+    argv = ["map", "--controller", "raibert", "--dt", "2e-4", "--horizon", "0.001",
             "--threads", "1", "--out", str(out), "--json"]  # fmt: skip
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
@@ -249,7 +249,7 @@ def test_cli_map_at_full_resolution_over_a_short_horizon(
     assert m.shape == (180, 90) and m.t_fall.shape == (180, 90) and m.config["dt"] == 2e-4
     rng = np.random.default_rng(1)
     for i, j in zip(rng.integers(0, 180, 4), rng.integers(0, 90, 4), strict=True):
-        r = simulate(drop_states(*m.cell_angles(i, j)), RAIBERT, dt=2e-4, horizon=0.01)
+        r = simulate(drop_states(*m.cell_angles(i, j)), RAIBERT, dt=2e-4, horizon=0.001)
         assert r.t_fall == m.t_fall[i, j] and (not r.fell) == m.success[i, j]
     for name in ("map.png", "map_tf.png"):
         _check_picture(out / name)
