@@ -81,3 +81,30 @@ def test_the_shipped_ppo_configuration_is_valid() -> None:
     cfg = ppo_config_from_dict(read_toml(Path(SMOKE).with_name("ppo.toml")))
     assert cfg.ppo.terminate_on == "clear" and cfg.ppo.warm_start == "raibert"
     assert cfg.eval.success == "upright" and cfg.eval.n == 10000
+
+
+def test_checkpoint_selection_keeps_the_best_validated_policy(tmp_path: Path) -> None:
+    """With [select], every `every` simulated seconds the policy is measured on validation drops
+    (not the frozen set) and best.npz is the better of the best such checkpoint and the end."""
+    from hopper.weights import load_any_weights
+
+    out = tmp_path / "sel"
+    sets = ["select.every=1.0", "select.n=6", "select.horizon=1.0", "select.success=com",
+            "eval.n=2"]  # fmt: skip
+    argv = ["train", "--config", SMOKE, "--out", str(out)]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 0
+    _, _, meta = load_any_weights(out / "best.npz")
+    sel = meta["selection"]
+    assert [round(p["simulated_s"], 2) for p in sel["points"]] == [1.28, 2.56]
+    assert sel["best"] == max(p["ros"] for p in sel["points"])
+    assert sel["chosen"] in ("final", "best") and sel["final"] is not None
+    chosen = load_controller(out / "best.npz").weights.tobytes()
+    selected = load_controller(out / "selected.npz").weights.tobytes()
+    assert sel["chosen"] == ("final" if sel["final"] >= sel["best"] else "best")
+    if sel["chosen"] == "best":
+        assert chosen == selected
+    with pytest.raises(ConfigError) as exc:
+        ppo_config_from_dict({"schedule": {"method": "ppo"}, "select": {"n": 0}})
+    assert exc.value.key == "select.n"

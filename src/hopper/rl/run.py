@@ -11,15 +11,18 @@ the run-directory conventions of the paper's recipe and the population methods:
   continues from it (the environments restart from fresh drops: the resumed run is not
   bit-identical to an uninterrupted one, while an uninterrupted run is bit-reproducible for a
   seed with the same code and thread settings);
-* ``best.npz``: the final deterministic policy exported into the kernel
-  (:class:`hopper.controllers.MlpController`), with ``policy.zip`` and ``training.json``;
+* ``best.npz``: the deterministic policy exported into the kernel
+  (:class:`hopper.controllers.MlpController`): the final one, or with ``[select] every > 0``
+  the best of the checkpoints measured on validation drops (:class:`SelectSettings`; the best
+  so far is ``selected.npz``); with ``policy.zip`` (the final PPO model) and
+  ``training.json``;
 * ``learning_curve.png``, ``report.json`` and ``report.md``: ROS under ``com``, ``clear`` and
   ``upright`` of the policy and of Raibert's controller on the first ``eval.n`` frozen starts.
 
 The TOML sections: ``[schedule] method = "ppo"``; ``[run]`` (``seed``, ``checkpoint_seconds``);
 ``[ppo]`` (every field of :class:`hopper.rl.ppo.PPOSettings` but the seed); ``[eval]`` (``n``,
-``horizons``, ``dt``, ``success``).  Nothing here prints; :func:`run_ppo` reports through its
-``log`` callback.
+``horizons``, ``dt``, ``success``); ``[select]`` (:class:`SelectSettings`).  Nothing here
+prints; :func:`run_ppo` reports through its ``log`` callback.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from hopper.config import ConfigError
 from hopper.integrate import CRITERIA
 from hopper.rl.ppo import PPOSettings
@@ -41,7 +46,7 @@ from hopper.rl.ppo import PPOSettings
 __all__ = ["PPORunConfig", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
 
 CHECKPOINT_DIR = "checkpoint"
-_SECTIONS = ("schedule", "run", "ppo", "eval")
+_SECTIONS = ("schedule", "run", "ppo", "eval", "select")
 
 
 @dataclass(frozen=True)
@@ -69,12 +74,51 @@ class EvalSettings:
 
 
 @dataclass(frozen=True)
+class SelectSettings:
+    """Checkpoint selection: keep the policy that does best on validation starts.
+
+    Single PPO checkpoints are noisy: continued past its best point a run can lose most of
+    what it had (measured: 58.25% upright@20s on 2,000 frozen starts after 40,000 s, 51.85%
+    after 60,000 s more).  Every ``every`` simulated seconds the deterministic policy is
+    measured on ``n`` random drops of the paper's distribution drawn with seed ``seed`` (never
+    the frozen evaluation set, metric.md §1), on the plant and terrain it trains on, under
+    ``success`` at ``horizon``; ``best.npz`` is the best of these and the final policy.
+    """
+
+    every: float = field(
+        default=0.0, metadata={"unit": "s", "doc": "simulated s between measures (0: off)"}
+    )
+    n: int = field(default=300, metadata={"doc": "validation drops"})
+    seed: int = field(default=777, metadata={"doc": "seed of the validation drops"})
+    horizon: float = field(default=20.0, metadata={"unit": "s"})
+    dt: float = field(default=5e-4, metadata={"unit": "s", "doc": "RK4 step of the measures"})
+    success: str = field(default="upright", metadata={"doc": "criterion of the measures"})
+
+    def __post_init__(self) -> None:
+        if not (
+            isinstance(self.every, int | float) and math.isfinite(self.every) and self.every >= 0
+        ):
+            raise ConfigError("select.every", self.every, "simulated seconds >= 0 (0: off)")
+        if not (isinstance(self.n, int) and not isinstance(self.n, bool) and self.n >= 1):
+            raise ConfigError("select.n", self.n, "a positive number of drops")
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and self.seed >= 0):
+            raise ConfigError("select.seed", self.seed, "a non-negative integer")
+        for name in ("horizon", "dt"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"select.{name}", v, "a positive number of seconds")
+        if self.success not in CRITERIA:
+            raise ConfigError("select.success", self.success, f"one of {', '.join(CRITERIA)}")
+
+
+@dataclass(frozen=True)
 class PPORunConfig:
     """A resolved PPO training configuration."""
 
     ppo: PPOSettings
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint_seconds: float = field(default=60.0, metadata={"unit": "s"})
+    select: SelectSettings = field(default_factory=SelectSettings)
 
     #: Keys a ``--resume`` may change (how the run executes, not what it learns).
     RESUME_KEYS = ("run.checkpoint_seconds", "ppo.threads", "ppo.torch_threads")
@@ -87,6 +131,7 @@ class PPORunConfig:
             "run": {"seed": seed, "checkpoint_seconds": self.checkpoint_seconds},
             "ppo": ppo,
             "eval": {**dataclasses.asdict(self.eval), "horizons": list(self.eval.horizons)},
+            "select": dataclasses.asdict(self.select),
         }
 
 
@@ -129,7 +174,15 @@ def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
     cps = run.get("checkpoint_seconds", 60.0)
     if not (isinstance(cps, int | float) and math.isfinite(cps) and cps > 0):
         raise ConfigError("run.checkpoint_seconds", cps, "a positive number of seconds")
-    return PPORunConfig(ppo=settings, eval=EvalSettings(**ev), checkpoint_seconds=float(cps))
+    sel = dict(data.get("select", {}))
+    sel_known = {f.name for f in dataclasses.fields(SelectSettings)}
+    for k in sel:
+        if k not in sel_known:
+            raise ConfigError(f"select.{k}", sel[k], f"select keys: {', '.join(sorted(sel_known))}")
+    return PPORunConfig(
+        ppo=settings, eval=EvalSettings(**ev), checkpoint_seconds=float(cps),
+        select=SelectSettings(**sel),
+    )  # fmt: skip
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -202,8 +255,11 @@ def run_ppo(
                 f"{row['mean_episode_s']:.2f} s, {row['wall_s']:.0f} s wall"
             )
         state["model"], state["record"] = model, record
+        if picker is not None and row["simulated_s"] >= picker.next_at:
+            picker.measure(model, record, say)
 
     state: dict[str, Any] = {}
+    picker = _Picker(cfg, out) if cfg.select.every > 0 else None
     say(
         f"train: PPO, {s.sim_seconds:g} simulated s, {s.n_envs} hoppers, horizon {s.horizon:g} s,"
         f" terminate on {s.terminate_on}, warm start {s.warm_start or 'none'}"
@@ -219,11 +275,78 @@ def run_ppo(
     controller = export_controller(model, record)
     from hopper.weights import save_controller
 
-    save_controller(out / "best.npz", controller, extra={"training": _short(record)})
+    extra: dict[str, Any] = {"training": _short(record)}
+    if picker is not None:
+        final_score = picker.score(controller)
+        say(f"select: final policy {100 * final_score:.1f}%; best {100 * picker.best:.1f}% "
+            f"at {picker.best_at:.0f} simulated s")  # fmt: skip
+        extra["selection"] = picker.summary(final_score)
+        if picker.best > final_score and picker.best_controller is not None:
+            controller = picker.best_controller
+    save_controller(out / "best.npz", controller, extra=extra)
     _plot_curve(record, out / "learning_curve.png")
     say(f"evaluate: {cfg.eval.n} frozen starts, dt {cfg.eval.dt:g} s, under {cfg.eval.success}")
     report = _evaluate(cfg, controller, record, out)
     return report
+
+
+class _Picker:
+    """The validation measures of :class:`SelectSettings` and the best policy so far."""
+
+    def __init__(self, cfg: PPORunConfig, out: Path) -> None:
+        from hopper.initial_conditions import sample_starts
+        from hopper.params import preset
+        from hopper.world import World, changed_plant, parse_terrain
+
+        self.cfg = cfg.select
+        self.model = changed_plant(preset(cfg.ppo.preset), cfg.ppo.plant)
+        self.world = World(terrain=parse_terrain(cfg.ppo.terrain))
+        _, _, self.starts = sample_starts(
+            self.cfg.n, np.random.default_rng(self.cfg.seed), self.model
+        )
+        self.next_at = self.cfg.every
+        self.best = -1.0
+        self.best_at = 0.0
+        self.best_controller: Any = None
+        self.points: list[dict[str, float]] = []
+        self.out = out
+
+    def score(self, controller: Any) -> float:
+        from hopper.analysis.ros import evaluate_controller
+
+        ev = evaluate_controller(
+            controller, self.starts, model=self.model, world=self.world, dt=self.cfg.dt,
+            horizons=(self.cfg.horizon,), threads=0, criterion=self.cfg.success,
+        )  # fmt: skip
+        return float(ev.criterion_summary(self.cfg.success)["ros"])
+
+    def measure(self, model: Any, record: dict[str, Any], say: Callable[[str], object]) -> None:
+        from hopper.rl.ppo import export_controller
+        from hopper.weights import save_controller
+
+        sim = float(record["curve"][-1]["simulated_s"])
+        controller = export_controller(model, record)
+        ros = self.score(controller)
+        self.points.append({"simulated_s": sim, "ros": ros})
+        if ros > self.best:
+            self.best, self.best_at, self.best_controller = ros, sim, controller
+            save_controller(self.out / "selected.npz", controller,
+                            extra={"selection": self.summary(None)})  # fmt: skip
+        say(f"select: {sim:.0f} simulated s: {self.cfg.success}@{self.cfg.horizon:g}s "
+            f"{100 * ros:.1f}% on {self.cfg.n} validation drops (best {100 * self.best:.1f}% "
+            f"at {self.best_at:.0f} s)")  # fmt: skip
+        self.next_at = sim + self.cfg.every
+
+    def summary(self, final: float | None) -> dict[str, Any]:
+        return {
+            "settings": dataclasses.asdict(self.cfg),
+            "starts": "numpy.random.default_rng(select.seed), paper §5.3 distribution",
+            "points": list(self.points),
+            "best": self.best,
+            "best_at_simulated_s": self.best_at,
+            "final": final,
+            "chosen": None if final is None else ("final" if final >= self.best else "best"),
+        }
 
 
 def _short(record: dict[str, Any]) -> dict[str, Any]:
