@@ -1,7 +1,7 @@
 """Pin the shipped controllers' outcomes on a fixed subset of the frozen evaluation set.
 
-``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned`` and
-``learned-com`` on the same starts and fails when anything differs from
+``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned``,
+``learned-com`` and ``robust`` on the same starts and fails when anything differs from
 ``tests/data/controller_pins.json``.  After a change that is meant to alter a controller's
 behaviour (a new shipped ``learned``, a change to the kernel, the MLP, sample-and-hold or the
 plant), explain the change and re-run::
@@ -26,7 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PIN_FILE = ROOT / "tests" / "data" / "controller_pins.json"
-CONTROLLERS = ("raibert", "paper-learned", "learned", "learned-com")
+CONTROLLERS = ("raibert", "paper-learned", "learned", "learned-com", "robust")
 DT = 1e-4
 HORIZON = 5.0
 PRESET = "tedrake"

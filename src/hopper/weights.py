@@ -161,11 +161,14 @@ def save_controller(
 #: ``learned`` before the criteria existed: it keeps the COM up from most drops by spinning its
 #: body around the hip, and almost never ends upright (``docs/results/ppo_h20_seed0/``);
 #: ``paper-learned`` is the 9-25-2 network of the paper's recipe (``configs/paper.toml``, seed
-#: 0, ``docs/results/paper_seed0/``).
+#: 0, ``docs/results/paper_seed0/``); ``robust`` is ``learned`` trained further over random
+#: plants, terrain and pushes (``configs/ppo_robust.toml``, ``docs/results/robust/``), the
+#: controller that holds up best across the robustness suite (``docs/results/robustness_suite/``).
 SHIPPED_WEIGHTS: dict[str, str] = {
     "learned": "learned.npz",
     "learned-com": "learned_com.npz",
     "paper-learned": "paper_learned.npz",
+    "robust": "robust.npz",
 }
 
 

@@ -84,7 +84,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )  # fmt: skip
     p.add_argument(
         "--rename", action="append", default=[], metavar="OLD=NEW",
-        help="with --merge: relabel a controller, e.g. learned='learned (first stage)'",
+        help="with --merge: relabel a controller, e.g. learned='learned (first stage)', or "
+        "only in the K-th --merge: K:OLD=NEW",
     )  # fmt: skip
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.set_defaults(func=run)
@@ -93,12 +94,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 def _merge(args: argparse.Namespace) -> int:
     if args.controller:
         raise CLIError("--merge", args.merge[0], "measures nothing: give no --controller")
-    renames: dict[str, str] = {}
+    renames: dict[tuple[int, str], str] = {}
     for text in args.rename:
         old, eq, new = text.partition("=")
+        k, colon, name = old.partition(":")
+        which = 0
+        if colon and k.isdigit():
+            which, old = int(k), name
+            if not 1 <= which <= len(args.merge):
+                raise CLIError("--rename", text, f"K:OLD=NEW needs K in 1..{len(args.merge)}")
         if not eq or not old or not new:
-            raise CLIError("--rename", text, "expected OLD=NEW")
-        renames[old] = new
+            raise CLIError("--rename", text, "expected OLD=NEW or K:OLD=NEW (K: the K-th --merge)")
+        renames[(which, old)] = new
     docs = []
     for d in args.merge:
         try:
@@ -322,17 +329,18 @@ def write_robustness(doc: dict[str, Any], out: Path) -> None:
 
 
 def merge_measurements(
-    docs: list[dict[str, Any]], renames: dict[str, str] | None = None
+    docs: list[dict[str, Any]], renames: dict[tuple[int, str], str] | None = None
 ) -> dict[str, Any]:
     """One measurement from several made on the same suite, starts, n, horizon and dt, their
-    controllers side by side (``renames`` relabels them); ``ValueError`` if they differ."""
+    controllers side by side; ``renames`` relabels them: ``(k, old) -> new`` in the k-th
+    document (1-based; 0: in every one).  ``ValueError`` if they differ."""
     if not docs:
         raise ValueError("nothing to merge")
     renames = renames or {}
     keys = ("n", "horizon", "dt", "integrator")
     first = docs[0]
     merged = {**first, "results": {}, "controllers": [], "merged_from": []}
-    for d in docs:
+    for k_doc, d in enumerate(docs, start=1):
         same = all(d["config"][k] == first["config"][k] for k in keys)
         if (
             not same
@@ -345,7 +353,8 @@ def merge_measurements(
             raise ValueError("the measurements cover different conditions")
         merged["merged_from"].append(d["config"].get("provenance"))
         for desc in d["controllers"]:
-            label = renames.get(desc["label"], desc["label"])
+            label = renames.get((k_doc, desc["label"]), renames.get((0, desc["label"])))
+            label = label or desc["label"]
             if label in merged["results"]:
                 raise ValueError(f"controller {label!r} appears twice; rename one")
             merged["controllers"].append({**desc, "label": label})
