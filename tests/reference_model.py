@@ -138,9 +138,7 @@ def rhs_vector(
     return np.array([f1, f2, f3, f4, f5])
 
 
-def derivative(
-    x: np.ndarray, u0: float, u1: float, params: Any, ground: Any = None
-) -> np.ndarray:
+def derivative(x: np.ndarray, u0: float, u1: float, params: Any, ground: Any = None) -> np.ndarray:
     """dx/dt of one 12-value state under controls ``(u0 = tau, u1 = a_dot)`` (model.md §1-§3),
     over the ground ``h(x)`` (model.md §11; None: flat)."""
     x = np.asarray(x, dtype=np.float64)
