@@ -459,3 +459,127 @@ def test_cli_unknown_success_exits_2(capsys: pytest.CaptureFixture[str]) -> None
         main(["ceiling", "--controller", "raibert", "--success", "balanced"])
     assert exc.value.code == 2
     assert "--success" in capsys.readouterr().err
+
+
+# ------------------------------------------------- --fresh, the evaluation cache, speed options
+
+
+def _small(tmp: Path, *extra: str) -> list[str]:
+    """:func:`_cli` with a smaller search budget: the plumbing of options, not the search."""
+    argv = _cli(tmp, *extra)
+    if argv.count("--evals-per-start") == 1:
+        argv[argv.index("--evals-per-start") + 1] = "64"
+    return argv
+
+
+def _same_results(a: Path | dict[str, np.ndarray], b: Path) -> None:
+    """The two runs' ``ceiling.npz`` agree bit for bit, but for the clock and the options."""
+    x = read_npz(a / "ceiling.npz") if isinstance(a, Path) else a
+    y = read_npz(b / "ceiling.npz")
+    assert set(x) == set(y)
+    for k in x:
+        if k not in ("wall_time", "config"):
+            np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+
+
+def _first_run(out: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, np.ndarray]:
+    assert main(_small(out)) == 0
+    capsys.readouterr()
+    return read_npz(out / "ceiling.npz")
+
+
+def test_cli_a_matching_evaluation_cache_is_trusted_and_fresh_restarts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    first = sorted(int(i) for i in _first_run(out, capsys)["index"])
+    cache_path = out / "ceiling.evaluation.npz"
+    cache = read_npz(cache_path)
+    others = [int(i) for i in np.flatnonzero(~cache["success"]) if int(i) not in first][:2]
+    assert len(others) == 2, "the pool needs two failures besides the studied ones"
+    # A cache that matches the run (its fingerprint) is trusted: made to hold only two other
+    # failures, it decides which starts are studied.  The progress recorded no longer matches
+    # them, so the same command is refused, and --fresh starts over.
+    success = np.ones_like(cache["success"])
+    success[others] = False
+    np.savez(cache_path, t_fall=cache["t_fall"], success=success, fingerprint=cache["fingerprint"])
+    assert main(_small(out)) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hopper ceiling: error: --out") and "--fresh" in err
+    assert main(_small(out, "--fresh")) == 0
+    summary = json.loads(capsys.readouterr().out)["summary"]
+    assert summary["resumed_starts"] == 0 and summary["n"] == 2
+    assert sorted(int(i) for i in read_npz(out / "ceiling.npz")["index"]) == others
+    assert [r["position"] for r in read_json(out / "ceiling.progress.json")["results"]] == [0, 1]
+
+
+def test_cli_an_evaluation_cache_of_something_else_is_evaluated_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    ref = _first_run(out, capsys)
+    cache_path = out / "ceiling.evaluation.npz"
+    cache = read_npz(cache_path)
+    # All successes, under another fingerprint: trusted, it would leave nothing to study.
+    np.savez(
+        cache_path,
+        t_fall=cache["t_fall"],
+        success=np.ones_like(cache["success"]),
+        fingerprint="another evaluation",
+    )
+    assert main(_small(out, "--fresh")) == 0
+    capsys.readouterr()
+    assert str(read_npz(cache_path)["fingerprint"]) == str(cache["fingerprint"])
+    _same_results(ref, out)
+
+
+def test_cli_speed_options_change_no_result_and_may_change_on_resume(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--concurrent`` and ``--threads`` are speed only: not part of what a run is, so a run
+    continued with others gives the results of an uninterrupted one."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(_small(a, "--n", "3", "--concurrent", "1", "--evals-per-start", "32")) == 0
+    capsys.readouterr()
+    b.mkdir()
+    # What a run killed after its first start leaves (the evaluation cache too).
+    (b / "ceiling.evaluation.npz").write_bytes((a / "ceiling.evaluation.npz").read_bytes())
+    progress = read_json(a / "ceiling.progress.json")
+    progress["results"] = progress["results"][:1]
+    (b / "ceiling.progress.json").write_text(json.dumps(progress))
+    argv = _small(b, "--n", "3", "--concurrent", "2", "--evals-per-start", "32")
+    argv[argv.index("--threads") + 1] = "2"
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["summary"]["resumed_starts"] == 1
+    _same_results(a, b)
+    assert read_json(b / "ceiling.json")["config"]["concurrent"] == 2
+
+
+def test_cli_no_warm_start_searches_from_zero_controls(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hopper.analysis.ceiling import select_failures
+    from hopper.evalset import load_eval_set
+
+    warm, cold = tmp_path / "warm", tmp_path / "cold"
+    assert main(_small(warm)) == 0
+    assert main(_small(cold, "--no-warm-start")) == 0
+    capsys.readouterr()
+    w, c = read_npz(warm / "ceiling.npz"), read_npz(cold / "ceiling.npz")
+    doc = read_json(cold / "ceiling.json")
+    assert doc["config"]["warm_start"] is False and doc["config"]["settings"]["warm_start"] is False
+    # The same failures, searched without the controller's controls as a start.
+    np.testing.assert_array_equal(w["index"], c["index"])
+    assert np.isfinite(w["warm_t_fall"]).all() and np.isnan(c["warm_t_fall"]).all()
+    # What the search does from zero controls, by the library, with the command's draws.
+    settings = CeilingSettings.from_dict(doc["config"]["settings"])
+    assert not settings.warm_start
+    rng = np.random.default_rng(3)
+    index = select_failures(read_npz(cold / "ceiling.evaluation.npz")["success"], 2, rng)
+    np.testing.assert_array_equal(index, c["index"])
+    found = search_ceiling(
+        load_eval_set().states[index], rng=rng, settings=settings,
+        controller=RaibertController(), threads=1,
+    )  # fmt: skip
+    np.testing.assert_array_equal(np.stack([r.controls for r in found]), c["controls"])
+    np.testing.assert_array_equal([r.t_fall for r in found], c["t_fall"])

@@ -295,3 +295,58 @@ def test_config_files_and_resume_rules(tmp_path: Path, capsys: pytest.CaptureFix
     assert main(["train", "--out", str(out), "--resume", "--set", "budget.max_seconds=100"]) == 0
     saved = json.loads((out / "config.json").read_text())
     assert saved["resumed_with"] == [{"budget.max_seconds": [0.0, 100.0]}]
+
+
+# The paper's recipe, every stage, on the tiny network with few simplex iterations: about a
+# second of training; 9 x 4 = 36 simulations per line-search batch, split among the workers.
+BACKENDS = [*TINY, "--set", "simplex_loose.max_iterations=3",
+            "--set", "simplex_strict.max_iterations=6"]  # fmt: skip
+
+
+def _train_on(out: Path, capsys: pytest.CaptureFixture[str], *how: str) -> str:
+    assert main(["train", "--config", SMOKE, *BACKENDS, *how, "--out", str(out)]) == 0
+    return capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("one-worker") / "run"
+    args = ["train", "--config", SMOKE, *BACKENDS, "--backend", "process", "--workers", "1"]
+    assert main([*args, "--out", str(out)]) == 0
+    return out
+
+
+@pytest.mark.parametrize(
+    ("backend", "workers"),
+    [
+        ("process", "2"),
+        pytest.param("dask", "2", marks=pytest.mark.skipif(
+            __import__("importlib").util.find_spec("distributed") is None,
+            reason="the dask extra is not installed",
+        )),
+    ],
+)  # fmt: skip
+def test_workers_and_the_dask_backend_give_the_bits_of_one_worker(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    one_worker: Path,
+    backend: str,
+    workers: str,
+) -> None:
+    """``--workers 2`` on the process pool and ``--backend dask`` (a local cluster of two
+    workers, started and shut down by the run) train exactly what one worker does."""
+    out = tmp_path / backend
+    err = _train_on(out, capsys, "--backend", backend, "--workers", workers)
+    assert f"backend {backend} ({workers} workers)" in err
+    run = json.loads((out / "config.json").read_text())["config"]["run"]
+    assert (run["backend"], run["workers"]) == (backend, int(workers))
+    for name in ("pretrained.npz", "best.npz", "learned.npz"):
+        wa, _, _ = load_weights(one_worker / name)
+        wb, _, _ = load_weights(out / name)
+        assert np.array_equal(wa, wb), name
+    ra = [_without_clock(r) for r in _records(one_worker / "log.jsonl")]
+    rb = [_without_clock(r) for r in _records(out / "log.jsonl")]
+    assert ra == rb
+    ja = json.loads((one_worker / "report.json").read_text())
+    jb = json.loads((out / "report.json").read_text())
+    assert ja["results"] == jb["results"]

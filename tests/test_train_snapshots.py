@@ -3,8 +3,12 @@ crosses a multiple of it; the same files after a kill and resume; off by default
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import math
+import signal
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -167,3 +171,84 @@ def test_snapshots_are_off_by_default_and_checked(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as exc:
         _config("cma-es", "run.snapshot_every=2.5")
     assert exc.value.key == "run.snapshot_every"
+
+
+# A `hopper train` that SIGKILLs itself in the middle of its `nth` atomic write of a file
+# named `pattern`: the temporary file beside the target is left half written, the target as
+# it was, exactly what a kill during the write leaves.
+_DIE_IN_WRITE = """
+import contextlib, fnmatch, os, signal, sys
+from pathlib import Path
+import hopper.io, hopper.weights
+pattern, nth, argv = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+real, seen = hopper.io.atomic_path, [0]
+@contextlib.contextmanager
+def dying(path):
+    with real(path) as tmp:
+        yield tmp
+        if fnmatch.fnmatch(Path(path).name, pattern):
+            seen[0] += 1
+            if seen[0] == nth:
+                with open(tmp, "r+b") as fh:
+                    fh.truncate(tmp.stat().st_size // 2)
+                os.kill(os.getpid(), signal.SIGKILL)
+hopper.io.atomic_path = hopper.weights.atomic_path = dying
+from hopper.cli import main
+sys.exit(main(argv))
+"""
+
+
+def _argv(method: str, out: Path, *extra: str) -> list[str]:
+    sets = [*TINY, *METHODS[method], *extra]
+    return ["train", "--config", SMOKE, *(a for s in sets for a in ("--set", s)), "--out", str(out)]
+
+
+@pytest.mark.parametrize(
+    ("method", "every", "pattern", "nth"),
+    [
+        # The third snapshot (of five), in stage 2 of CMA-ES.
+        ("cma-es", 25, "sims-*.npz", 3),
+        # The pointer of the third checkpoint (after the first line search), in the paper's
+        # recipe: the commit of a checkpoint whose directory is complete.
+        ("paper", 100, "latest.json", 3),
+    ],
+)
+def test_sigkill_during_a_write_leaves_the_previous_files_and_resumes(
+    tmp_path: Path, method: str, every: int, pattern: str, nth: int
+) -> None:
+    from hopper.cli import main
+
+    extra = (f"run.snapshot_every={every}",)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(_argv(method, a, *extra)) == 0
+    ref = _snapshots(a)
+
+    p = subprocess.run(
+        [sys.executable, "-c", _DIE_IN_WRITE, pattern, str(nth), *_argv(method, b, *extra)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    # Every file under its own name is whole: the snapshots written before the kill are the
+    # ones of the uninterrupted run, bit for bit (the one being written is absent) ...
+    snaps = _snapshots(b)
+    assert snaps and len(snaps) < len(ref) and set(snaps) <= set(ref)
+    for n, path in snaps.items():
+        assert np.array_equal(load_weights(path)[0], load_weights(ref[n])[0]), n
+    # ... and the checkpoint before the one being committed is the latest, complete.
+    if pattern == "latest.json":
+        assert json.loads((b / "checkpoint" / "latest.json").read_text())["number"] == nth - 2
+    Trainer(_config(method, *extra), b).verify_checkpoint()
+    assert not (b / "learned.npz").exists()
+    # ... while the write killed left its half-written file, under a temporary name.
+    where = b / "snapshots" if pattern.startswith("sims") else b / "checkpoint"
+    partial = [q for q in where.iterdir() if fnmatch.fnmatch(q.name, "." + pattern + ".*")]
+    assert len(partial) == 1 and partial[0].stat().st_size > 0
+
+    # Resumed, it ends where the uninterrupted run did: the same snapshots and weights.
+    assert main([*_argv(method, b, *extra), "--resume"]) == 0
+    got = _snapshots(b)
+    assert set(got) == set(ref)
+    for n in ref:
+        assert np.array_equal(load_weights(got[n])[0], load_weights(ref[n])[0]), n
+    for name in ("best.npz", "learned.npz"):
+        assert np.array_equal(load_weights(b / name)[0], load_weights(a / name)[0]), name
