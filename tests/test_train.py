@@ -3,6 +3,7 @@ configuration errors rejected before any simulation."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -310,8 +311,9 @@ def _train_on(out: Path, capsys: pytest.CaptureFixture[str], *how: str) -> str:
 
 @pytest.fixture(scope="module")
 def one_worker(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The run on one worker, this process (the serial backend)."""
     out = tmp_path_factory.mktemp("one-worker") / "run"
-    args = ["train", "--config", SMOKE, *BACKENDS, "--backend", "process", "--workers", "1"]
+    args = ["train", "--config", SMOKE, *BACKENDS, "--backend", "serial", "--workers", "1"]
     assert main([*args, "--out", str(out)]) == 0
     return out
 
@@ -321,8 +323,7 @@ def one_worker(tmp_path_factory: pytest.TempPathFactory) -> Path:
     [
         ("process", "2"),
         pytest.param("dask", "2", marks=pytest.mark.skipif(
-            __import__("importlib").util.find_spec("distributed") is None,
-            reason="the dask extra is not installed",
+            importlib.util.find_spec("distributed") is None, reason="the dask extra is missing"
         )),
     ],
 )  # fmt: skip
