@@ -207,3 +207,38 @@ def test_a_short_seeded_run_beats_its_start(method: str, tmp_path: Path, pretrai
         strict=True,
     ):
         assert gain >= measured / 2, f"{method}: R({what}) = {gain:.4f} s, measured {measured}"
+
+
+#: PPO (the deep-RL method of ``hopper train``, ``schedule.method = "ppo"``): shaped reward of
+#: the deterministic policy on 32 fixed drops (seed 5, T = 2 s, RK4 at dt = 1e-3 s), before the
+#: first update and after 400 simulated s of seeded training from a random actor.  Measured on
+#: this code: 0.485 s before, 0.845 s after (+0.360 s); the test asks for half of that gain.
+PPO_MEASURED_GAIN = 0.360
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_short_seeded_ppo_run_beats_its_start() -> None:
+    pytest.importorskip("stable_baselines3")
+    from hopper.initial_conditions import sample_starts
+    from hopper.integrate import simulate
+    from hopper.rl.ppo import PPOSettings, export_controller, train_ppo
+
+    _, _, X = sample_starts(32, np.random.default_rng(5))
+
+    def score(model, record):  # type: ignore[no-untyped-def]
+        res = simulate(X, export_controller(model, record), dt=1e-3, horizon=2.0)
+        return float(res.reward_shaped.mean())
+
+    points: list[tuple[float, float]] = []
+    settings = PPOSettings.smoke(
+        sim_seconds=400.0, n_envs=8, n_steps=64, batch_size=128, n_epochs=4, horizon=2.0,
+        sim_dt=1e-3, control_dt=0.01, learning_rate=1e-3,
+    )  # fmt: skip
+    # The callback runs at the end of each rollout, before that rollout's update: the first
+    # point is the untrained actor.
+    model, record = train_ppo(
+        settings, on_rollout=lambda m, r: points.append((r["simulated_seconds"], score(m, r)))
+    )
+    start, end = points[0][1], score(model, record)
+    assert points[0][0] < 10.0
+    assert end - start >= 0.5 * PPO_MEASURED_GAIN, (start, end)
