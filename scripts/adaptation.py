@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     runs: dict[str, Any] = {}
     for label in [r.strip() for r in args.runs.split(",") if r.strip()]:
         if label == "fine-tune":
-            s = _settings(base, condition, warm_start=str(Path(args.start).resolve()))
+            s = _settings(base, condition, warm_start=str(Path(args.start)))
         elif label == "scratch":
             s = _settings(scratch, condition)
         else:
