@@ -20,7 +20,6 @@ zip timestamps so the same angles always give the same bytes (and the same hash)
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -36,7 +35,7 @@ from hopper.initial_conditions import (
     drop_states,
     sample_angles,
 )
-from hopper.io import atomic_path
+from hopper.io import atomic_path, file_sha256
 from hopper.params import PRESETS, ModelParams
 
 #: Version of the frozen set; a new set gets a new file name, never a new content under this one.
@@ -98,15 +97,6 @@ class EvalSet:
             "seed": self.seed,
             "sha256": self.sha256,
         }
-
-
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def generate_eval_set(seed: int = EVAL_SET_SEED, n: int = EVAL_SET_SIZE) -> dict[str, np.ndarray]:

@@ -68,6 +68,7 @@ from hopper.analysis.ros import (
 from hopper.controllers import Controller, RaibertController
 from hopper.integrate import CRITERIA
 from hopper.io import (
+    file_sha256,
     provenance,
     read_json,
     read_npz,
@@ -313,14 +314,6 @@ class Progress(Protocol):
 
 
 # --------------------------------------------------------------------------- steps
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _key(config: dict[str, Any]) -> str:
@@ -648,7 +641,7 @@ def _controllers(ctx: _Context) -> list[_Named]:
             # (the shipped one), so that the step hashes and the report do not change when the
             # directory or the source tree is moved.
             d["weights_file"] = report_path(f, ctx.out)
-            d["weights_sha256"] = _sha256(f)
+            d["weights_sha256"] = file_sha256(f)
         out.append(_Named(label, c, f, d))
     return out
 

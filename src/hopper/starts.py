@@ -14,7 +14,6 @@ Every problem is a ``ValueError`` naming the file and what is wrong.
 from __future__ import annotations
 
 import csv
-import hashlib
 import os
 import zipfile
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from hopper.initial_conditions import HIP_ANGLE_RANGE, drop_states
-from hopper.io import report_path
+from hopper.io import file_sha256, report_path
 from hopper.params import ModelParams
 
 COLUMNS = ("body_angle", "hip_angle")
@@ -169,6 +168,6 @@ def read_starts(path: str | os.PathLike[str], model: ModelParams | None = None) 
     """Read a start file and build its initial states for ``model`` (default ``tedrake``)."""
     phi, alpha = read_start_angles(path)
     p = Path(path)
-    digest = hashlib.sha256(p.read_bytes()).hexdigest()
+    digest = file_sha256(p)
     states = drop_states(phi, alpha, model)
     return Starts(body_angle=phi, hip_angle=alpha, states=states, path=p, sha256=digest)

@@ -14,7 +14,6 @@ The helpers here (controller labels, start selection, progress bars) are shared 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import math
 import sys
 from collections.abc import Callable, Iterator
@@ -52,7 +51,7 @@ from hopper.controllers import CONTROLLER_NAMES
 from hopper.evalset import load_eval_set
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import horizon_steps
-from hopper.io import to_json
+from hopper.io import file_sha256, to_json
 from hopper.params import ModelParams
 from hopper.starts import read_starts
 from hopper.weights import SHIPPED_WEIGHTS, load_controller
@@ -64,10 +63,6 @@ DEFAULT_DT = 1e-4
 # --------------------------------------------------------------------------- controllers
 
 
-def _file_sha256(path: str) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def named_controller(name: str | None, weights: str | None) -> NamedController:
     """``--controller`` / ``--weights`` as a labelled controller."""
     controller = resolve_controller(name, weights)
@@ -75,10 +70,10 @@ def named_controller(name: str | None, weights: str | None) -> NamedController:
         from hopper.weights import shipped_weights_path
 
         path = str(shipped_weights_path(name))
-        return NamedController(controller, name, path, _file_sha256(path))
+        return NamedController(controller, name, path, file_sha256(path))
     if controller.name in ("network", "mlp") and weights is not None:
         return NamedController(
-            controller, f"{controller.name}:{Path(weights).stem}", weights, _file_sha256(weights)
+            controller, f"{controller.name}:{Path(weights).stem}", weights, file_sha256(weights)
         )
     return NamedController(controller, controller.name)
 
@@ -99,7 +94,7 @@ def controller_from_spec(text: str, *, option: str) -> NamedController:
             controller = load_controller(path)
         except ValueError as exc:
             raise CLIError(option, text, str(exc)) from None
-        return NamedController(controller, f"network:{Path(path).stem}", path, _file_sha256(path))
+        return NamedController(controller, f"network:{Path(path).stem}", path, file_sha256(path))
     raise CLIError(
         option,
         text,

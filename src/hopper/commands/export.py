@@ -12,7 +12,6 @@ Needs the optional extra: ``pip install "hopper[export]"``.
 from __future__ import annotations
 
 import argparse
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import numpy as np
 from hopper.analysis.ros import json_ready
 from hopper.commands.common import CLIError, add_controller_options, warn
 from hopper.controllers import MlpController, NetworkController
-from hopper.io import report_path, to_json
+from hopper.io import file_sha256, report_path, to_json
 
 FORMATS = ("onnx",)
 
@@ -131,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         "model": str(model_path),
         "sidecar": str(side_path),
         "bytes": model_path.stat().st_size,
-        "sha256": hashlib.sha256(model_path.read_bytes()).hexdigest(),
+        "sha256": file_sha256(model_path),
         "architecture": export.architecture(nc.controller),
         "dtype": args.dtype,
         "control_period": float(nc.controller.control_period),

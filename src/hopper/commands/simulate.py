@@ -12,7 +12,6 @@ shared with ``hopper strobe``, which is the same run focused on its picture.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +45,7 @@ from hopper.integrate import (
     record_every_for,
     simulate,
 )
-from hopper.io import provenance, report_path, to_json, write_json, write_npz
+from hopper.io import file_sha256, provenance, report_path, to_json, write_json, write_npz
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
 
@@ -262,9 +261,7 @@ class Run:
         controller = self.controller.to_dict()
         if self.options.weights is not None:
             controller["weights_file"] = report_path(self.options.weights)
-            controller["weights_sha256"] = hashlib.sha256(
-                Path(self.options.weights).read_bytes()
-            ).hexdigest()
+            controller["weights_sha256"] = file_sha256(self.options.weights)
         return {
             "format": "hopper-simulate-1",
             "controller": controller,

@@ -11,7 +11,6 @@ axes are simulated once with the map's plant, step and horizon and kept beside t
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,7 +35,7 @@ from hopper.controllers import (
     make_controller,
 )
 from hopper.initial_conditions import START_AREA
-from hopper.io import read_json, read_npz
+from hopper.io import file_sha256, read_json, read_npz
 from hopper.params import ModelParams
 from hopper.viz.html import MapPanel, ViewData, write_page
 
@@ -71,10 +70,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 # --------------------------------------------------------------------------- inputs
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def controller_from_description(
     desc: dict[str, Any], overrides: dict[str, str], near: Sequence[Path] = ()
 ) -> Controller:
@@ -104,7 +99,7 @@ def controller_from_description(
     elif label in SHIPPED_WEIGHTS:
         candidates.append(shipped_weights_path(label))
     for path in candidates:
-        if path.is_file() and (want is None or _sha256(path) == want):
+        if path.is_file() and (want is None or file_sha256(path) == want):
             return load_controller(path)
     raise ValueError(
         f"controller {label!r}: its weights file {desc.get('weights_file')} is not here; "
