@@ -253,8 +253,9 @@ def _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, out): 
     dense output: its rate is left 0 here)."""
     u0, u1 = _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
     a_dot = 0.0 if md[MD_LOCK] != 0 else u1
+    gap = x[1] - ground_height(x[0], p)
     state_derivative_in(
-        x, u0, a_dot, md[MD_CONTACT] != 0, md[MD_PUSH] != 0, md[MD_COMP] != 0, p, out
+        x, u0, a_dot, gap, md[MD_CONTACT] != 0, md[MD_PUSH] != 0, md[MD_COMP] != 0, p, out
     )
     out[12] = 0.0
 
@@ -658,6 +659,17 @@ def _upright_at(t, x, p, rw, wt, win_lo, win_hi, t_upright):  # type: ignore[no-
 
 
 @njit(cache=True)
+def _apply_pushes(x, p, i_push, t):  # type: ignore[no-untyped-def]
+    """Apply the pushes from ``i_push`` on whose time is at most ``t`` (model.md §11:
+    ``x_ft_dot += dv``); returns the next push's index and time (``inf``: none left)."""
+    n_push = int(p[P_N_PUSHES])
+    while i_push < n_push and p[N_PARAMS + 2 * i_push] <= t:
+        x[5] += p[N_PARAMS + 2 * i_push + 1]
+        i_push += 1
+    return i_push, (p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf)
+
+
+@njit(cache=True)
 def _log(ev_t, ev_id, n_logged, t, e):  # type: ignore[no-untyped-def]
     if n_logged < ev_t.shape[0]:
         ev_t[n_logged] = t
@@ -767,12 +779,7 @@ def _adaptive_one(
     n_sample = 0
     next_sample = period if held else math.inf
     # Pushes (model.md §11): time events at which x_ft_dot jumps by dv.
-    n_push = int(p[P_N_PUSHES])
-    i_push = 0
-    while i_push < n_push and p[N_PARAMS + 2 * i_push] <= 0.0:
-        x[5] += p[N_PARAMS + 2 * i_push + 1]
-        i_push += 1
-    next_push = p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf
+    i_push, next_push = _apply_pushes(x, p, 0, 0.0)
     i_stop = 0
     n_stops = stops.shape[0]
     e_hard = EV_CLEAR + 1 if stop_clear else EV_CLEAR
@@ -1015,10 +1022,7 @@ def _adaptive_one(
             refresh = True
         if landing:
             if t == next_push:
-                while i_push < n_push and p[N_PARAMS + 2 * i_push] <= t:
-                    x[5] += p[N_PARAMS + 2 * i_push + 1]
-                    i_push += 1
-                next_push = p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf
+                i_push, next_push = _apply_pushes(x, p, i_push, t)
                 refresh = True
             if held and t == next_sample:
                 n_sample += 1

@@ -168,7 +168,7 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     contact = not gap >= 0.0
     pushing = ground_push(gap, x[6], p) > 0.0
     compressed = leg_compressed(x[4], a, p)
-    state_derivative_in(x, u0, a_dot, contact, pushing, compressed, p, out)
+    state_derivative_in(x, u0, a_dot, gap, contact, pushing, compressed, p, out)
 
 
 @njit(cache=True)
@@ -176,6 +176,7 @@ def state_derivative_in(
     x: np.ndarray,
     u0: float,
     a_dot: float,
+    gap: float,
     contact: bool,
     pushing: bool,
     compressed: bool,
@@ -186,7 +187,8 @@ def state_derivative_in(
 
     :func:`state_derivative` reads the branches off the state; an event-locating integrator
     (:mod:`hopper.adaptive`) holds them fixed between events, so each step sees one smooth
-    field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``contact``:
+    field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``gap`` [m] the
+    foot's height above the ground under it, ``y_ft - h(x_ft)`` (model.md §11); ``contact``:
     the ground acts (``y_ft < h(x_ft)``); ``pushing``: Tedrake's one-sided vertical force is on;
     ``compressed``: the leg spring acts rather than the stop (model.md §1, §3).
     """
@@ -199,7 +201,6 @@ def state_derivative_in(
     g = p[P_g]
 
     x_ft = x[0]
-    y_ft = x[1]
     theta = x[2]
     phi = x[3]
     r = x[4]
@@ -220,7 +221,6 @@ def state_derivative_in(
     cd = cp * ct + sp * st
 
     F_K = leg_force_in(r, r_dot, a, compressed, p)
-    gap = y_ft - ground_height(x_ft, p)
     F_x, F_y = ground_force_in(x_ft, gap, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
     tau = u0
 

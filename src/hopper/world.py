@@ -48,6 +48,7 @@ from hopper.params import (
 __all__ = [
     "FLAT",
     "N_CELLS",
+    "VARIED_PARAMETERS",
     "Push",
     "StepTerrain",
     "World",
@@ -306,6 +307,10 @@ def parse_push(text: str, option: str = "--push") -> Push:
         msg = str(exc)
         raise ValueError(msg if msg.startswith(option) else f"{option}={text!r}: {msg}") from None
 
+
+#: The plant parameters that the robustness suite changes and domain randomisation draws
+#: (model.md §4 names): the masses, inertias, stiffnesses and dampings a real machine misses.
+VARIED_PARAMETERS = ("M", "m", "J", "J1", "K_L", "K_G", "B_G", "B_L2")
 
 #: Plant fields that ``--param`` may change (the numbers of model.md §4).
 PARAM_NAMES = tuple(

@@ -40,7 +40,7 @@ from hopper.analysis.ros import Evaluation, Simulator, evaluate_controller
 from hopper.controllers import Controller
 from hopper.evalset import load_eval_set
 from hopper.params import PRESETS, ModelParams
-from hopper.world import FLAT, Push, StepTerrain, World, changed_plant
+from hopper.world import FLAT, VARIED_PARAMETERS, Push, StepTerrain, World, changed_plant
 
 __all__ = [
     "BASE_PLANT",
@@ -59,7 +59,7 @@ SUITE_VERSION = 1
 #: The plant every change is relative to.
 BASE_PLANT = PRESETS["tedrake"]
 #: The plant parameters the suite changes (model.md §4).
-PARAMETERS = ("M", "m", "J", "J1", "K_L", "K_G", "B_G", "B_L2")
+PARAMETERS = VARIED_PARAMETERS
 #: Relative change of one parameter alone [percent].
 CHANGE_PERCENT = 20
 #: Plants with all eight parameters drawn at once, and the seed that draws them.

@@ -22,12 +22,12 @@ from typing import Any
 import numpy as np
 
 from hopper.params import ModelParams
-from hopper.world import Push, StepTerrain
+from hopper.world import VARIED_PARAMETERS, Push, StepTerrain
 
 __all__ = ["EpisodeWorld", "Randomization"]
 
 #: The plant parameters the robustness suite varies (model.md §4 names).
-SUITE_PARAMS = ("M", "m", "J", "J1", "K_L", "K_G", "B_G", "B_L2")
+SUITE_PARAMS = VARIED_PARAMETERS
 
 
 @dataclass(frozen=True)

@@ -183,13 +183,9 @@ class PPOSettings:
             ) from None
         if self.preset not in PRESETS:
             raise ValueError(f"preset={self.preset!r}; allowed: {', '.join(PRESETS)}")
-        from hopper.world import changed_plant, parse_terrain
-
         plant = self.plant.items() if isinstance(self.plant, dict) else self.plant
-        changes = tuple((str(k), float(v)) for k, v in plant)
-        object.__setattr__(self, "plant", changes)
-        changed_plant(PRESETS[self.preset], changes, option="plant")  # raises naming the field
-        parse_terrain(self.terrain, option="terrain")
+        object.__setattr__(self, "plant", tuple((str(k), float(v)) for k, v in plant))
+        self.plant_and_world()  # raises naming the field
         if not (isinstance(self.gamma, int | float) and 0 < self.gamma <= 1):
             raise ValueError(f"gamma={self.gamma!r} must lie in (0, 1]")
         if not (isinstance(self.gae_lambda, int | float) and 0 <= self.gae_lambda <= 1):
@@ -230,6 +226,14 @@ class PPOSettings:
     def replace(self, **changes: Any) -> PPOSettings:
         return dataclasses.replace(self, **changes)
 
+    def plant_and_world(self) -> tuple[Any, Any]:
+        """``(ModelParams, World)`` the episodes run on: the preset with ``plant``'s changes,
+        and ``terrain`` (model.md §11); the run is measured there too."""
+        from hopper.world import World, changed_plant, parse_terrain
+
+        plant = changed_plant(PRESETS[self.preset], self.plant, option="plant")
+        return plant, World(terrain=parse_terrain(self.terrain, option="terrain"))
+
     @property
     def rollout_steps(self) -> int:
         """Environment steps per PPO rollout (``n_envs * n_steps``)."""
@@ -266,17 +270,15 @@ class PPOSettings:
 
 def _env_config(settings: PPOSettings) -> Any:
     from hopper.gym import HopperEnvConfig
-    from hopper.params import preset
-    from hopper.world import World, changed_plant, parse_terrain
 
-    model = changed_plant(preset(settings.preset), settings.plant) if settings.plant else None
+    plant, world = settings.plant_and_world()
     return HopperEnvConfig(
         control_dt=settings.control_dt,
         sim_dt=settings.sim_dt,
         horizon=settings.horizon,
         preset=settings.preset,
-        model=model,
-        world=World(terrain=parse_terrain(settings.terrain)),
+        model=plant if settings.plant else None,
+        world=world,
         terminate_on=settings.terminate_on,
         upright_bonus=settings.upright_bonus,
         randomize=randomization(settings),

@@ -295,12 +295,9 @@ class _Picker:
 
     def __init__(self, cfg: PPORunConfig, out: Path) -> None:
         from hopper.initial_conditions import sample_starts
-        from hopper.params import preset
-        from hopper.world import World, changed_plant, parse_terrain
 
         self.cfg = cfg.select
-        self.model = changed_plant(preset(cfg.ppo.preset), cfg.ppo.plant)
-        self.world = World(terrain=parse_terrain(cfg.ppo.terrain))
+        self.model, self.world = cfg.ppo.plant_and_world()
         _, _, self.starts = sample_starts(
             self.cfg.n, np.random.default_rng(self.cfg.seed), self.model
         )
@@ -380,12 +377,9 @@ def _evaluate(
     from hopper.controllers import make_controller
     from hopper.evalset import first_frozen_starts
     from hopper.io import provenance, write_json
-    from hopper.params import preset
-    from hopper.world import World, changed_plant, parse_terrain
 
     # Measured where it was trained: the changed plant and terrain of ppo.plant / ppo.terrain.
-    model = changed_plant(preset(cfg.ppo.preset), cfg.ppo.plant)
-    world = World(terrain=parse_terrain(cfg.ppo.terrain))
+    model, world = cfg.ppo.plant_and_world()
     states, source = first_frozen_starts(cfg.eval.n, model)
     t0 = time.monotonic()
     evals = {}
