@@ -14,6 +14,7 @@ early finish early (paper §3: runs end when the robot falls).
 
 from __future__ import annotations
 
+import abc
 import math
 import multiprocessing
 import multiprocessing.connection
@@ -22,7 +23,7 @@ import signal
 import threading
 from concurrent.futures import FIRST_EXCEPTION, Future, ProcessPoolExecutor, wait
 from types import TracebackType
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
@@ -37,42 +38,19 @@ __all__ = [
 ]
 
 
-@runtime_checkable
-class Backend(Protocol):
-    """Where ``R(w, X0, T)`` is computed (a distributed engine implements the same protocol).
+class Backend(abc.ABC):
+    """Where ``R(w, X0, T)`` is computed: the one base of every evaluation backend.
 
-    A backend is a context manager owning its resources (processes, a cluster client).
-    ``evaluate`` must return the same bits as :class:`SerialBackend` for the same inputs.
+    A backend is a context manager owning its resources (processes, a cluster client; the
+    distributed engine in :mod:`hopper.evaluate.dask_backend` is a subclass too). A subclass
+    implements :meth:`evaluate_matrix`, which must return the same bits as
+    :class:`SerialBackend` for the same inputs; the reduction to ``R`` is done here, once.
     """
 
-    name: str
-    workers: int
+    name: str = "base"
+    workers: int = 1
 
-    def __enter__(self) -> Backend: ...
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None: ...
-
-    def evaluate(self, task: Task, W: np.ndarray) -> np.ndarray:
-        """``(P, n_params)`` weights -> ``(P,)`` rewards [s]."""
-        ...
-
-    def evaluate_matrix(self, task: Task, W: np.ndarray) -> np.ndarray:
-        """``(P, n_params)`` weights -> ``(P, N)`` per-start rewards [s]."""
-        ...
-
-    def close(self) -> None: ...
-
-
-class _BackendBase:
-    name = "base"
-    workers = 1
-
-    def __enter__(self) -> _BackendBase:
+    def __enter__(self) -> Backend:
         return self
 
     def __exit__(
@@ -83,11 +61,12 @@ class _BackendBase:
     ) -> None:
         self.close()
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (optional hook: in-process backends hold nothing)
         """Release workers (nothing to do in-process)."""
 
+    @abc.abstractmethod
     def evaluate_matrix(self, task: Task, W: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """``(P, n_params)`` weights -> ``(P, N)`` per-start rewards [s]."""
 
     def evaluate(self, task: Task, W: np.ndarray) -> np.ndarray:
         """``R`` of every row of ``W (P, n_params)``: ``(P,)`` [s]."""
@@ -97,7 +76,7 @@ class _BackendBase:
         return {"backend": self.name, "workers": self.workers}
 
 
-class SerialBackend(_BackendBase):
+class SerialBackend(Backend):
     """In this process, one thread: the whole ``P x N`` batch in one :func:`simulate` call."""
 
     name = "serial"
@@ -109,7 +88,7 @@ class SerialBackend(_BackendBase):
         return reward_matrix(task, W, threads=1)
 
 
-class ThreadBackend(_BackendBase):
+class ThreadBackend(Backend):
     """In this process on ``workers`` numba threads (0: every core); no start-up cost."""
 
     name = "threads"
@@ -179,7 +158,7 @@ def plan_chunks(
     return items
 
 
-class ProcessPoolBackend(_BackendBase):
+class ProcessPoolBackend(Backend):
     """A local pool of ``workers`` processes (0: one per core), the default backend.
 
     Parameters

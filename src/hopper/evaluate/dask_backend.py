@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from hopper.controllers import Controller
-from hopper.evaluate.backends import _BackendBase, plan_chunks
+from hopper.evaluate.backends import Backend, plan_chunks
 from hopper.integrate import RewardParams, SimulationResult, SuccessParams, simulate
 from hopper.objective import ObjectiveConfig, Task, reward_matrix
 from hopper.params import ModelParams
@@ -182,7 +182,7 @@ def _probe_scheduler(address: str, timeout: float) -> dict[str, Any]:
 # --- the backend -------------------------------------------------------------------------------
 
 
-class DaskBackend(_BackendBase):
+class DaskBackend(Backend):
     """Evaluate ``R(w, X0, T)`` on a Dask distributed cluster (local or remote).
 
     Parameters
@@ -310,7 +310,7 @@ class DaskBackend(_BackendBase):
         if warm_up:
             self.warm_up()
 
-    # -- life cycle (the context manager and the reduction come from _BackendBase) ---------------
+    # -- life cycle (the context manager and the reduction come from Backend) ---------------
 
     def close(self) -> None:
         """Disconnect; shut down the local cluster if this backend started it (idempotent).
