@@ -30,7 +30,7 @@ from hopper._jit import MAX_THREADS
 from hopper.analysis.maps import compute_map
 from hopper.analysis.ros import evaluate_controller
 from hopper.controllers import make_controller
-from hopper.evalset import load_eval_set
+from hopper.evalset import frozen_starts
 from hopper.integrate import simulate
 
 DT = 1e-4
@@ -49,8 +49,7 @@ def main() -> None:
 
     controller = make_controller("raibert")
     grid = (36, 18) if args.quick else (180, 90)
-    es = load_eval_set()
-    states = es.states[:1000] if args.quick else es.states
+    states = frozen_starts(1000 if args.quick else None).states
     # Compile (or load the cached kernels) before timing.
     simulate(states[:4], controller, dt=DT, horizon=10 * DT, threads=0)
     simulate(states[:4], controller, dt=DT, horizon=10 * DT, threads=1)

@@ -23,7 +23,7 @@ import numpy as np
 
 from hopper.analysis.ros import evaluate_controller
 from hopper.controllers import RaibertController
-from hopper.evalset import load_eval_set
+from hopper.evalset import frozen_starts
 from hopper.integrate import simulate
 from hopper.weights import load_controller, shipped_weights_path
 
@@ -41,11 +41,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a tenth of the starts")
     ap.add_argument("--horizon", type=float, default=5.0)
     args = ap.parse_args()
-    states = load_eval_set().states
+    starts = frozen_starts()
     T = args.horizon
     for name, n in DEFAULT:
         n = n // 10 if args.quick else n
-        X = states[:n]
+        X = starts.first(n).states
         c = controller(name)
         # Compile both paths outside the timing.
         evaluate_controller(c, X[:2], horizons=(0.1,), threads=1)

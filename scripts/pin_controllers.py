@@ -37,13 +37,13 @@ INDICES = tuple(range(0, 10_000, 250))
 def measure(name: str) -> dict[str, Any]:
     """Simulate ``name`` on the pinned starts; the record stored in the pin file."""
     from hopper.controllers import make_controller
-    from hopper.evalset import load_eval_set
+    from hopper.evalset import frozen_starts
     from hopper.integrate import simulate
     from hopper.params import preset
     from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
 
     model = preset(PRESET)
-    states = load_eval_set(model).states[list(INDICES)]
+    states = frozen_starts(model=model).states[list(INDICES)]
     weights_sha256 = None
     if name in SHIPPED_WEIGHTS:
         path = shipped_weights_path(name)

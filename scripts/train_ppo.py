@@ -42,6 +42,7 @@ from hopper.controllers import NetworkSpec
 from hopper.integrate import CAUSE_NAMES
 from hopper.io import to_json
 from hopper.rl.ppo import PPOSettings, load_run, save_run, train_ppo
+from hopper.starts import StartSet, random_starts
 
 HORIZON = 5.0  # paper §3: T = 5 s (default episode length)
 
@@ -170,22 +171,19 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     )  # fmt: skip
     model_params = preset(env["preset"])
     try:
-        from hopper.evalset import load_eval_set
+        from hopper.evalset import frozen_starts
 
-        es = load_eval_set(model_params)
-        source = es.describe()
-        phi, alpha, states = es.body_angle, es.hip_angle, es.states
+        starts = frozen_starts(model=model_params)
     except (ImportError, ValueError) as exc:
         # Without the frozen set, a fixed-seed sample of the same distribution (said so).
-        from hopper.initial_conditions import sample_starts
-
         log(f"frozen evaluation set unavailable ({exc}); using 10,000 starts of seed 20021005")
-        phi, alpha, states = sample_starts(10_000, np.random.default_rng(20021005), model_params)
-        source = {"source": "sampled", "n": 10_000, "seed": 20021005}
-    n = states.shape[0] if args.n_eval is None else min(args.n_eval, states.shape[0])
-    if n < states.shape[0]:
-        source = {**source, "subset": f"first {n} of {states.shape[0]}", "n": n}
-    phi, alpha, states = phi[:n], alpha[:n], states[:n]
+        drawn = random_starts(10_000, 20021005, model_params)
+        starts = StartSet(
+            drawn.body_angle, drawn.hip_angle, drawn.states,
+            {"source": "sampled", "n": 10_000, "seed": 20021005},
+        )  # fmt: skip
+    starts = starts.first(starts.n if args.n_eval is None else min(args.n_eval, starts.n))
+    n, states, source = starts.n, starts.states, starts.describe()
     source["sha256_states"] = states_sha256(states)
     spec = NetworkSpec(
         input_shift=tuple(record["observation_scaling"]["input_shift"]),
@@ -228,7 +226,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
             "training_sim_seconds": record.get("simulated_seconds"),
         }
     )
-    from hopper.commands.evaluate import NamedController, StartSet, write_evaluation
+    from hopper.analysis.pages import NamedController, write_evaluation
 
     named = NamedController(description, "ppo")  # type: ignore[arg-type]
     summary = ev.to_dict()
@@ -237,7 +235,8 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     summary["starts"] = source
     summary["control_dt"] = cfg.control_dt
     write_evaluation(
-        args.out, [(named, ev)], StartSet(phi, alpha, states, source), summary,
+        args.out, [(named, ev)], StartSet(starts.body_angle, starts.hip_angle, states, source),
+        summary,
         extra_config={"command": "scripts/train_ppo.py", "control_dt": cfg.control_dt,
                       "training": {k: v for k, v in record.items() if k != "curve"}},
     )  # fmt: skip

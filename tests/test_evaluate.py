@@ -22,6 +22,9 @@ from hopper.evalset import (
     EVAL_SET_PATH,
     EVAL_SET_SEED,
     EVAL_SET_SHA256,
+    FALLBACK_EVAL_SEED,
+    first_frozen_starts,
+    frozen_starts,
     generate_eval_set,
     load_eval_set,
     write_eval_set,
@@ -35,7 +38,7 @@ from hopper.initial_conditions import (
 )
 from hopper.integrate import simulate
 from hopper.params import ModelParams, preset
-from hopper.starts import read_start_angles, read_starts
+from hopper.starts import StartSet, random_starts, read_start_angles, read_starts, states_sha256
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 5e-4  # plumbing tests: dt = 5e-4 gives the reference outcomes for Raibert (model.md §9)
@@ -119,6 +122,63 @@ def test_eval_set_with_inconsistent_states_is_refused(tmp_path: Path) -> None:
         load_eval_set(path=tmp_path / "bad.npz", expected_sha256=None)
 
 
+def test_the_frozen_set_is_a_start_set() -> None:
+    es = load_eval_set()
+    assert isinstance(es, StartSet)
+    assert es.describe() == {
+        "source": "frozen evaluation set",
+        "version": 1,
+        "file": "eval_set_v1.npz",
+        "n": 10_000,
+        "seed": EVAL_SET_SEED,
+        "sha256": EVAL_SET_SHA256,
+    }
+    es.describe()["n"] = 3  # a copy: the set's own description stays
+    assert es.source["n"] == 10_000
+
+
+def test_first_n_frozen_starts() -> None:
+    es = load_eval_set()
+    st = frozen_starts(100)
+    np.testing.assert_array_equal(st.states, es.states[:100])
+    np.testing.assert_array_equal(st.hip_angle, es.hip_angle[:100])
+    assert st.source == {**es.describe(), "subset": "first 100 of 10000", "n": 100}
+    assert frozen_starts().describe() == es.describe()
+    assert frozen_starts(10_000).describe() == es.describe()
+    for bad in (0, 10_001):
+        with pytest.raises(ValueError, match="the frozen evaluation set has 10000 starts"):
+            frozen_starts(bad)
+    # Training reports: the set's description with the count used.
+    tr = first_frozen_starts(100)
+    np.testing.assert_array_equal(tr.states, es.states[:100])
+    assert tr.source == {**es.describe(), "used": 100}
+
+
+def test_first_frozen_starts_falls_back_to_random_starts() -> None:
+    st = first_frozen_starts(10_001)
+    _, _, states = sample_starts(10_001, np.random.default_rng(FALLBACK_EVAL_SEED))
+    np.testing.assert_array_equal(st.states, states)
+    assert st.source["source"].startswith("fallback") and "only 10000" in st.source["reason"]
+    assert (st.source["seed"], st.source["n"], st.source["used"]) == (
+        FALLBACK_EVAL_SEED,
+        10_001,
+        10_001,
+    )
+
+
+def test_random_starts_are_the_seeded_draw() -> None:
+    st = random_starts(50, 3, MODEL)
+    phi, alpha, states = sample_starts(50, np.random.default_rng(3), MODEL)
+    np.testing.assert_array_equal(st.hip_angle, alpha)
+    np.testing.assert_array_equal(st.body_angle, phi)
+    np.testing.assert_array_equal(st.states, states)
+    assert st.source["seed"] == 3 and st.source["sha256"] == states_sha256(states)
+    assert st.title == "50 random starts (seed 3)"
+    assert st.first(50).source == st.source and st.first(5).n == 5
+    with pytest.raises(ValueError, match="has 50 starts"):
+        st.first(51)
+
+
 # --------------------------------------------------------------------------- start files
 
 
@@ -134,7 +194,9 @@ def test_read_npz_starts(tmp_path: Path, angles: tuple[np.ndarray, np.ndarray]) 
     st = read_starts(tmp_path / "s.npz")
     np.testing.assert_array_equal(st.body_angle, phi)
     np.testing.assert_array_equal(st.states, drop_states(phi, alpha))
-    assert st.sha256 == hashlib.sha256((tmp_path / "s.npz").read_bytes()).hexdigest()
+    digest = hashlib.sha256((tmp_path / "s.npz").read_bytes()).hexdigest()
+    assert isinstance(st, StartSet) and st.n == 7
+    assert st.describe() == {"source": "file", "file": st.source["file"], "n": 7, "sha256": digest}
 
 
 def test_read_csv_starts(tmp_path: Path, angles: tuple[np.ndarray, np.ndarray]) -> None:

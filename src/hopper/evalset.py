@@ -26,6 +26,7 @@ import os
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from hopper.initial_conditions import (
 )
 from hopper.io import atomic_path, file_sha256
 from hopper.params import PRESETS, ModelParams
+from hopper.starts import StartSet, random_starts
 
 #: Version of the frozen set; a new set gets a new file name, never a new content under this one.
 EVAL_SET_VERSION = 1
@@ -60,13 +62,16 @@ _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
 @dataclass(frozen=True, eq=False)
-class EvalSet:
-    """The frozen evaluation set, with states for one model.
+class EvalSet(StartSet):
+    """The frozen evaluation set, with states for one model: a :class:`~hopper.starts.StartSet`
+    plus the file's metadata.
 
     Attributes
     ----------
     body_angle, hip_angle : (N,) phi and phi - theta [rad].
     states : (N, 12) initial states on the requested model.
+    source : what a report records about its starts (metric.md §1): kind, version, file name,
+        ``n``, seed and the file's SHA-256.
     seed : seed that drew the angles.
     sha256 : SHA-256 of the data file (hex).
     states_tedrake : (N, 12) the stored states on the ``tedrake`` preset.
@@ -74,29 +79,11 @@ class EvalSet:
     version : format version.
     """
 
-    body_angle: np.ndarray
-    hip_angle: np.ndarray
-    states: np.ndarray
     seed: int
     sha256: str
     states_tedrake: np.ndarray
     path: Path
     version: int = EVAL_SET_VERSION
-
-    @property
-    def n(self) -> int:
-        return int(self.body_angle.shape[0])
-
-    def describe(self) -> dict[str, object]:
-        """What a report records about its starts (metric.md §1)."""
-        return {
-            "source": "frozen evaluation set",
-            "version": self.version,
-            "file": self.path.name,
-            "n": self.n,
-            "seed": self.seed,
-            "sha256": self.sha256,
-        }
 
 
 def generate_eval_set(seed: int = EVAL_SET_SEED, n: int = EVAL_SET_SIZE) -> dict[str, np.ndarray]:
@@ -208,11 +195,21 @@ def load_eval_set(
     states = stored.copy() if model == PRESETS["tedrake"] else drop_states(phi, alpha, model)
     for a in (phi, alpha, stored, states):
         a.setflags(write=False)
+    seed = int(arrays["seed"])
+    source: dict[str, Any] = {
+        "source": "frozen evaluation set",
+        "version": EVAL_SET_VERSION,
+        "file": p.name,
+        "n": int(phi.shape[0]),
+        "seed": seed,
+        "sha256": digest,
+    }
     return EvalSet(
         body_angle=phi,
         hip_angle=alpha,
         states=states,
-        seed=int(arrays["seed"]),
+        source=source,
+        seed=seed,
         sha256=digest,
         states_tedrake=stored,
         path=p,
@@ -224,28 +221,46 @@ def load_eval_set(
 FALLBACK_EVAL_SEED = 20020502
 
 
-def first_frozen_starts(
-    n: int, model: ModelParams | None = None
-) -> tuple[np.ndarray, dict[str, object]]:
-    """The first ``n`` starts of the frozen evaluation set, as ``(states (n, 12), source)``.
+def frozen_starts(n: int | None = None, model: ModelParams | None = None) -> StartSet:
+    """The first ``n`` starts of the frozen evaluation set (all of it when ``n`` is None).
 
-    If the frozen set cannot be loaded, ``n`` starts drawn with :data:`FALLBACK_EVAL_SEED`
-    are used instead, and ``source`` says so (metric.md §1: nothing trains on either).
+    The description is the set's, with ``subset = "first n of N"`` and ``n`` when ``n < N``
+    (:meth:`hopper.starts.StartSet.first`).  For the commands and scripts where a missing set
+    is an error; :func:`first_frozen_starts` falls back to random starts instead.
+
+    Raises
+    ------
+    ValueError
+        If the set cannot be loaded (see :func:`load_eval_set`) or ``n`` is not in ``[1, N]``.
     """
-    from hopper.initial_conditions import sample_starts
+    es = load_eval_set(model)
+    if n is None:
+        return es
+    if not 1 <= n <= es.n:
+        raise ValueError(f"n={n!r}: the frozen evaluation set has {es.n} starts")
+    return es.first(n)
 
+
+def first_frozen_starts(n: int, model: ModelParams | None = None) -> StartSet:
+    """The first ``n`` starts of the frozen evaluation set, for training reports.
+
+    The description is the set's with ``used = n`` (the whole set's ``n`` kept).  If the frozen
+    set cannot be loaded, or has fewer than ``n`` starts, ``n`` starts drawn with
+    :data:`FALLBACK_EVAL_SEED` are used instead, and the description says so and why
+    (metric.md §1: nothing trains on either).
+    """
     try:
         es = load_eval_set(model)
         if n > es.n:
             raise ValueError(f"eval.n = {n}: the frozen set has only {es.n} starts")
-        return np.asarray(es.states[:n]), {**es.describe(), "used": n}
+        return es.first(n, {**es.describe(), "used": n})
     except (ImportError, ValueError) as exc:
-        rng = np.random.default_rng(FALLBACK_EVAL_SEED)
-        _, _, states = sample_starts(n, rng, model)
-        return states, {
+        st = random_starts(n, FALLBACK_EVAL_SEED, model)
+        source = {
             "source": "fallback: random starts (the frozen evaluation set was not available)",
             "reason": str(exc),
             "seed": FALLBACK_EVAL_SEED,
             "n": n,
             "used": n,
         }
+        return StartSet(st.body_angle, st.hip_angle, st.states, source)

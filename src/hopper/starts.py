@@ -1,19 +1,25 @@
-"""Start sets from files (``hopper evaluate --starts FILE``).
+"""Start sets: initial states with where they came from (:class:`StartSet`).
+
+One type for every set of starts: read from a file (``hopper evaluate --starts FILE``,
+:func:`read_starts`), drawn at random (:func:`random_starts`), or the frozen evaluation set
+(:mod:`hopper.evalset`).
 
 A start is a pair ``(phi, phi - theta)`` [rad]; the full initial state follows from
-:func:`hopper.initial_conditions.drop_states` (``spec/model.md`` §7).  Two formats:
+:func:`hopper.initial_conditions.drop_states` (``spec/model.md`` §7).  Start files come in two
+formats:
 
 * ``.npz`` with 1-D float arrays ``body_angle`` and ``hip_angle`` of one length (other arrays
   are ignored), read without pickle;
 * ``.csv`` with a header row naming the columns ``body_angle`` and ``hip_angle`` (other
   columns are ignored; blank lines and lines starting with ``#`` are skipped).
 
-Every problem is a ``ValueError`` naming the file and what is wrong.
+Every problem with a file is a ``ValueError`` naming the file and what is wrong.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import os
 import zipfile
 from dataclasses import dataclass
@@ -22,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper.initial_conditions import HIP_ANGLE_RANGE, drop_states
+from hopper.initial_conditions import HIP_ANGLE_RANGE, drop_states, sample_starts
 from hopper.io import file_sha256, report_path
 from hopper.params import ModelParams
 
@@ -30,25 +36,31 @@ COLUMNS = ("body_angle", "hip_angle")
 
 
 @dataclass(frozen=True, eq=False)
-class Starts:
-    """Starts read from a file.
+class StartSet:
+    """Initial states with a description of where they came from.
+
+    Every start set of the project is one of these: read from a file (:func:`read_starts`),
+    drawn at random (:func:`random_starts`), or the frozen evaluation set of ``spec/metric.md``
+    §1 (:func:`hopper.evalset.load_eval_set`, whose :class:`~hopper.evalset.EvalSet` is a
+    ``StartSet`` with the file's metadata; :func:`hopper.evalset.frozen_starts` and
+    :func:`hopper.evalset.first_frozen_starts` give its first ``n``).
 
     Attributes
     ----------
     body_angle, hip_angle : (N,) phi and phi - theta [rad].
-    states : (N, 12) initial states on the requested model.
-    path : the file; ``sha256`` its bytes' hash (hex).
+    states : (N, 12) initial states on the requested model (``spec/model.md`` §7).
+    source : JSON-ready description of the set, written as ``"starts"`` in ``config.json``
+        (``"source"`` says which kind: ``"file"``, ``"sampled"``, ``"frozen evaluation set"``).
     """
 
     body_angle: np.ndarray
     hip_angle: np.ndarray
     states: np.ndarray
-    path: Path
-    sha256: str
+    source: dict[str, Any]
 
     @property
     def n(self) -> int:
-        return int(self.body_angle.shape[0])
+        return int(self.states.shape[0])
 
     @property
     def n_hip_out_of_range(self) -> int:
@@ -56,13 +68,64 @@ class Starts:
         lo, hi = HIP_ANGLE_RANGE
         return int(np.count_nonzero((self.hip_angle < lo) | (self.hip_angle > hi)))
 
+    @property
+    def title(self) -> str:
+        """One line naming the set, for report pages."""
+        s = self.source
+        if s["source"] == "frozen evaluation set":
+            return (
+                f"frozen evaluation set v{s['version']} ({s['n']} starts, "
+                f"sha256 {s['sha256'][:12]}…)"
+            )
+        if s["source"] == "file":
+            return f"{s['file']} ({s['n']} starts, sha256 {s['sha256'][:12]}…)"
+        return f"{s['n']} random starts (seed {s['seed']})"
+
     def describe(self) -> dict[str, Any]:
-        return {
-            "source": "file",
-            "file": report_path(self.path),
-            "n": self.n,
-            "sha256": self.sha256,
-        }
+        """What a report records about its starts: a copy of :attr:`source`."""
+        return dict(self.source)
+
+    def first(self, n: int, source: dict[str, Any] | None = None) -> StartSet:
+        """The first ``n`` starts (views of these arrays), described by ``source``.
+
+        The default description is this set's with ``subset = "first n of N"`` and ``n = n``
+        added when ``n < N`` (unchanged when ``n = N``).
+
+        Raises
+        ------
+        ValueError
+            If ``n`` is not an integer in ``[0, N]``.
+        """
+        if not (isinstance(n, int | np.integer) and 0 <= n <= self.n):
+            raise ValueError(f"n={n!r}: the start set has {self.n} starts")
+        if source is None:
+            source = self.describe()
+            if n < self.n:
+                source.update(subset=f"first {n} of {self.n}", n=int(n))
+        return StartSet(self.body_angle[:n], self.hip_angle[:n], self.states[:n], source)
+
+
+def states_sha256(states: np.ndarray) -> str:
+    """SHA-256 of a batch of initial states (float64, C order): identifies a start set."""
+    a = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+    return hashlib.sha256(a.tobytes()).hexdigest()
+
+
+def random_starts(n: int, seed: int, model: ModelParams | None = None) -> StartSet:
+    """``n`` starts drawn from the paper's distribution (§5.3) with ``default_rng(seed)``.
+
+    The angles come from :func:`hopper.initial_conditions.sample_starts` (body angles first,
+    then hip angles), so the seed fixes the set bit for bit.
+    """
+    phi, alpha, states = sample_starts(n, np.random.default_rng(seed), model)
+    source: dict[str, Any] = {
+        "source": "sampled",
+        "n": n,
+        "seed": seed,
+        "generator": "numpy.random.default_rng(seed); paper §5.3 distribution",
+        "sha256": states_sha256(states),
+    }
+    return StartSet(phi, alpha, states, source)
 
 
 def _read_npz(p: Path) -> dict[str, np.ndarray]:
@@ -164,10 +227,14 @@ def read_start_angles(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndar
     return phi, alpha
 
 
-def read_starts(path: str | os.PathLike[str], model: ModelParams | None = None) -> Starts:
-    """Read a start file and build its initial states for ``model`` (default ``tedrake``)."""
+def read_starts(path: str | os.PathLike[str], model: ModelParams | None = None) -> StartSet:
+    """Read a start file and build its initial states for ``model`` (default ``tedrake``).
+
+    The description records the file (as :func:`hopper.io.report_path` gives it), ``n`` and the
+    SHA-256 of its bytes.
+    """
     phi, alpha = read_start_angles(path)
     p = Path(path)
-    digest = file_sha256(p)
-    states = drop_states(phi, alpha, model)
-    return Starts(body_angle=phi, hip_angle=alpha, states=states, path=p, sha256=digest)
+    source = {"source": "file", "file": report_path(p), "n": int(phi.shape[0]),
+              "sha256": file_sha256(p)}  # fmt: skip
+    return StartSet(phi, alpha, drop_states(phi, alpha, model), source)

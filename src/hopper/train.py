@@ -796,9 +796,11 @@ class Trainer:
 def evaluation_starts(cfg: TrainConfig) -> tuple[np.ndarray, dict[str, Any]]:
     """The first ``eval.n`` starts of the frozen evaluation set (``spec/metric.md`` §1).
 
-    See :func:`hopper.evalset.first_frozen_starts` (with its fallback when the set is missing).
+    Returns ``(states (n, 12), source)``: see :func:`hopper.evalset.first_frozen_starts` (with
+    its fallback when the set is missing).
     """
-    return first_frozen_starts(cfg.eval.n, cfg.model_params())
+    starts = first_frozen_starts(cfg.eval.n, cfg.model_params())
+    return starts.states, starts.describe()
 
 
 def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:

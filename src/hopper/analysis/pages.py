@@ -30,6 +30,7 @@ from hopper.analysis.ros import (
 )
 from hopper.controllers import Controller
 from hopper.io import atomic_path, provenance, report_path, to_json, write_json, write_npz
+from hopper.starts import StartSet
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,32 +49,6 @@ class NamedController:
             d["weights_file"] = report_path(self.weights)
             d["weights_sha256"] = self.weights_sha256
         return d
-
-
-@dataclass(frozen=True, eq=False)
-class StartSet:
-    """Initial states with a description of where they came from (for ``config.json``)."""
-
-    body_angle: np.ndarray
-    hip_angle: np.ndarray
-    states: np.ndarray
-    source: dict[str, Any]
-
-    @property
-    def n(self) -> int:
-        return int(self.states.shape[0])
-
-    @property
-    def title(self) -> str:
-        s = self.source
-        if s["source"] == "frozen evaluation set":
-            return (
-                f"frozen evaluation set v{s['version']} ({s['n']} starts, "
-                f"sha256 {s['sha256'][:12]}…)"
-            )
-        if s["source"] == "file":
-            return f"{s['file']} ({s['n']} starts, sha256 {s['sha256'][:12]}…)"
-        return f"{s['n']} random starts (seed {s['seed']})"
 
 
 def paired_dicts(a: Evaluation, b: Evaluation) -> list[dict[str, Any]]:

@@ -38,7 +38,7 @@ import numpy as np
 
 from hopper.analysis.ros import Evaluation, Simulator, evaluate_controller
 from hopper.controllers import Controller
-from hopper.evalset import load_eval_set
+from hopper.evalset import frozen_starts
 from hopper.params import PRESETS, ModelParams
 from hopper.world import FLAT, VARIED_PARAMETERS, Push, StepTerrain, World, changed_plant
 
@@ -234,11 +234,9 @@ def select_conditions(
 
 
 def suite_starts(plant: ModelParams, n: int) -> np.ndarray:
-    """The first ``n`` frozen starts, their drop states computed for ``plant`` (read-only)."""
-    es = load_eval_set(plant)
-    if not 1 <= n <= es.n:
-        raise ValueError(f"n={n!r}: the frozen evaluation set has {es.n} starts")
-    return es.states[:n]
+    """The first ``n`` frozen starts, their drop states (n, 12) computed for ``plant``
+    (read-only); see :func:`hopper.evalset.frozen_starts`."""
+    return frozen_starts(n, plant).states
 
 
 def run_suite(

@@ -25,7 +25,6 @@ number, since the integrator treats every trajectory independently.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -46,6 +45,7 @@ from hopper.integrate import (
     simulate,
 )
 from hopper.params import ModelParams
+from hopper.starts import states_sha256
 from hopper.state import N_STATE
 from hopper.world import FLAT, World
 
@@ -68,12 +68,6 @@ def json_ready(obj: Any) -> Any:
     if isinstance(obj, float | np.floating) and not math.isfinite(obj):
         return "nan" if math.isnan(obj) else ("inf" if obj > 0 else "-inf")
     return obj
-
-
-def states_sha256(states: np.ndarray) -> str:
-    """SHA-256 of a batch of initial states (float64, C order): identifies a start set."""
-    a = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
-    return hashlib.sha256(a.tobytes()).hexdigest()
 
 
 #: One line per success criterion (metric.md §2), for reports.

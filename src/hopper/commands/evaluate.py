@@ -23,14 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import NamedController, StartSet, paired_dicts, write_evaluation
+from hopper.analysis.pages import NamedController, paired_dicts, write_evaluation
 from hopper.analysis.ros import (
     Evaluation,
     Simulator,
     evaluate_controller,
     json_ready,
     revolution_counts,
-    states_sha256,
 )
 from hopper.commands.common import (
     CLIError,
@@ -48,12 +47,11 @@ from hopper.commands.common import (
     world_from_args,
 )
 from hopper.controllers import CONTROLLER_NAMES
-from hopper.evalset import load_eval_set
-from hopper.initial_conditions import sample_starts
+from hopper.evalset import frozen_starts
 from hopper.integrate import horizon_steps
 from hopper.io import file_sha256, to_json
 from hopper.params import ModelParams
-from hopper.starts import read_starts
+from hopper.starts import StartSet, random_starts, read_starts
 from hopper.weights import SHIPPED_WEIGHTS, load_controller
 
 #: Default step for measurements: the accuracy reference of model.md §9.
@@ -134,26 +132,17 @@ def starts_from_args(args: argparse.Namespace, model: ModelParams) -> StartSet:
                 f"{st.n_hip_out_of_range} of {st.n} starts have hip angles outside the paper's "
                 "range; the area in rad² assumes the paper's rectangle"
             )
-        return StartSet(st.body_angle, st.hip_angle, st.states, st.describe())
+        return st
     if args.n is not None:
         check_count("--n", args.n)
         seed = 0 if args.seed is None else args.seed
         if seed < 0:
             raise CLIError("--seed", seed, "must be a non-negative integer")
-        phi, alpha, states = sample_starts(args.n, np.random.default_rng(seed), model)
-        source = {
-            "source": "sampled",
-            "n": args.n,
-            "seed": seed,
-            "generator": "numpy.random.default_rng(seed); paper §5.3 distribution",
-            "sha256": states_sha256(states),
-        }
-        return StartSet(phi, alpha, states, source)
+        return random_starts(args.n, seed, model)
     try:
-        es = load_eval_set(model)
+        return frozen_starts(model=model)
     except ValueError as exc:
         raise CLIError("--starts", "(frozen evaluation set)", str(exc)) from None
-    return StartSet(es.body_angle, es.hip_angle, es.states, es.describe())
 
 
 # --------------------------------------------------------------------------- options

@@ -38,7 +38,7 @@ from hopper.commands.common import (
     positive_float,
 )
 from hopper.commands.evaluate import check_numerics, controller_from_spec
-from hopper.evalset import EVAL_SET_SIZE, load_eval_set
+from hopper.evalset import EVAL_SET_SIZE, frozen_starts
 from hopper.integrate import CRITERIA
 from hopper.io import provenance, read_json, write_json
 
@@ -256,11 +256,11 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("--conditions", args.conditions, str(exc)) from None
     out = check_output_dir("--out", args.out, command="robustness")
     try:
-        es = load_eval_set()
+        starts = frozen_starts()
     except ValueError as exc:
         raise CLIError("--n", args.n, str(exc)) from None
     with output_lock("--out", out):
-        return _measure(args, controllers, conditions, horizon, es.describe(), out)
+        return _measure(args, controllers, conditions, horizon, starts.describe(), out)
 
 
 def _measure(

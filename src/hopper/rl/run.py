@@ -380,7 +380,8 @@ def _evaluate(
 
     # Measured where it was trained: the changed plant and terrain of ppo.plant / ppo.terrain.
     model, world = cfg.ppo.plant_and_world()
-    states, source = first_frozen_starts(cfg.eval.n, model)
+    starts = first_frozen_starts(cfg.eval.n, model)
+    states, source = starts.states, starts.describe()
     t0 = time.monotonic()
     evals = {}
     for name, c in (("learned", controller), ("raibert", make_controller("raibert"))):
