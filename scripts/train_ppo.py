@@ -87,7 +87,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--clip-range", type=float, default=0.2)
     p.add_argument("--log-std-init", type=float, default=-1.0, help="initial log std of actions")
     p.add_argument("--net-arch", default="64,64", help="hidden layer sizes of policy and value")
-    p.add_argument("--threads", type=int, default=1, help="simulator threads (0: all cores)")
+    p.add_argument(
+        "--workers", "--threads", dest="workers", type=int, default=1, metavar="N",
+        help="cores the simulator uses (0: all cores; default 1; also spelt --threads)",
+    )  # fmt: skip
     p.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads")
     p.add_argument(
         "--n-eval", type=int, default=None,
@@ -116,7 +119,7 @@ def settings_from_args(args: argparse.Namespace) -> PPOSettings:
         "n_steps": args.n_steps, "batch_size": args.batch_size, "n_epochs": args.n_epochs,
         "learning_rate": args.learning_rate, "ent_coef": args.ent_coef,
         "clip_range": args.clip_range, "log_std_init": args.log_std_init, "net_arch": net_arch,
-        "threads": args.threads, "torch_threads": args.torch_threads,
+        "threads": args.workers, "torch_threads": args.torch_threads,
     }  # fmt: skip
     try:
         if args.smoke:
@@ -197,7 +200,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     log(f"evaluating on {n} starts ({source['source']})")
     t0 = time.perf_counter()
     out = rollout_policy(
-        policy, states, config=cfg, batch_size=args.eval_batch, threads=args.threads
+        policy, states, config=cfg, batch_size=args.eval_batch, threads=args.workers
     )
     wall = time.perf_counter() - t0
     success = (~out["fell"])[None, :]
@@ -213,7 +216,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
         success=success,
         body_clear=success & (out["min_body_height"] > 0.0)[None, :],
         states_sha256=states_sha256(states),
-        threads=args.threads,
+        threads=args.workers,
         wall_time=wall,
     )
     description = PolicyDescription(

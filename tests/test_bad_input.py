@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hopper.cli import main
+from hopper.cli import build_parser, main
 from hopper.commands.common import MAX_HORIZON, MAX_STARTS, MAX_STEPS, output_lock
 from hopper.config import load_config
 from hopper.io import write_json
@@ -84,6 +84,41 @@ def test_unreasonable_work_is_refused_with_its_limit(
     monkeypatch.chdir(tmp_path)
     _fails(capsys, argv, option, text)
     assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- --workers
+
+
+WORKER_COMMANDS = {
+    "evaluate": ["evaluate", "--controller", "raibert", "--n", "4"],
+    "map": ["map", "--controller", "raibert", "--grid", "4x4"],
+    "report": ["report", "--controllers", "raibert", "--n", "4", "--out", "r"],
+    "ceiling": ["ceiling", "--controller", "raibert", "--pool", "10", "--n", "1", "--out", "r"],
+    "robustness": ["robustness", "--controller", "raibert", "--n", "4", "--out", "r"],
+    "view": ["view", "d"],
+}
+
+
+@pytest.mark.parametrize("spelling", ["--workers", "--threads"])
+@pytest.mark.parametrize("command", sorted(WORKER_COMMANDS))
+def test_workers_under_either_spelling(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    command: str,
+    spelling: str,
+) -> None:
+    """``--workers N`` is the one name for the cores the simulator uses; ``--threads N``, the
+    older spelling, still works; an error names the spelling typed."""
+    argv = WORKER_COMMANDS[command]
+    args = build_parser().parse_args([*argv, spelling, "3"])
+    assert args.workers == 3 and not hasattr(args, "threads")
+    assert build_parser().parse_args(argv).workers == 0
+    monkeypatch.chdir(tmp_path)
+    if command == "view":
+        (tmp_path / "d").mkdir()
+    _fails(capsys, [*argv, spelling, "-1"], spelling, "must be 0 (all cores) or a positive count")
+    assert [p.name for p in tmp_path.iterdir()] == (["d"] if command == "view" else [])
 
 
 # --------------------------------------------------------------------------- output paths

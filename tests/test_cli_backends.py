@@ -30,7 +30,7 @@ def test_evaluate_through_local_dask_cluster_matches_in_process(
     args = ["evaluate", "--controller", "raibert", "--n", "6", "--seed", "1", "--dt", "5e-4"]
     assert main([*args, "--json"]) == 0
     local = json.loads(capsys.readouterr().out)
-    assert main([*args, "--json", "--backend", "dask", "--threads", "1"]) == 0
+    assert main([*args, "--json", "--backend", "dask", "--workers", "1"]) == 0
     remote = json.loads(capsys.readouterr().out)
     for key in ("n", "successes", "ros", "rmst"):
         assert local[key] == remote[key]

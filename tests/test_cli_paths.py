@@ -47,7 +47,7 @@ def test_evaluate_dt_check_reports_the_flips(
     # The paper's network at a coarse step: many of its outcomes change at dt/2.
     dt, T, n, seed = 2e-3, 5.0, 30, 2
     plain = ["evaluate", "--controller", "paper-learned", "--n", str(n), "--seed", str(seed),
-             "--dt", str(dt), "--horizon", str(T), "--threads", "1"]  # fmt: skip
+             "--dt", str(dt), "--horizon", str(T), "--workers", "1"]  # fmt: skip
     argv = [*plain, "--dt-check"]
     _, _, states = sample_starts(n, np.random.default_rng(seed))
     net = load_controller(shipped_weights_path("paper-learned"))
@@ -78,7 +78,7 @@ def test_evaluate_horizon_is_the_headline(capsys: pytest.CaptureFixture[str]) ->
     _, _, states = sample_starts(n, np.random.default_rng(seed))
     raibert = make_controller("raibert")
     argv = ["evaluate", "--controller", "raibert", "--n", str(n), "--seed", str(seed),
-            "--dt", str(dt), "--threads", "1", "--json"]  # fmt: skip
+            "--dt", str(dt), "--workers", "1", "--json"]  # fmt: skip
     for T in (0.5, 1.5):
         ref = simulate(states, raibert, dt=dt, horizon=T)
         d = _json(capsys, [*argv, "--horizon", str(T)])
@@ -100,7 +100,7 @@ def test_evaluate_horizon_is_the_headline(capsys: pytest.CaptureFixture[str]) ->
 def test_report_without_the_map(tmp_path: Path) -> None:
     out = tmp_path / "rep"
     argv = ["report", "--controllers", "raibert,none", "--n", "20", "--seed", "3",
-            "--dt", "1e-3", "--horizons", "1", "--threads", "1", "--no-dt-check",
+            "--dt", "1e-3", "--horizons", "1", "--workers", "1", "--no-dt-check",
             "--strobe-duration", "0.5", "--no-map", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     md = (out / "report.md").read_text()
@@ -114,7 +114,7 @@ def test_report_without_the_map(tmp_path: Path) -> None:
 def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """A small map directory and an evaluation directory, to redraw."""
     root = tmp_path_factory.mktemp("saved")
-    common = ["--dt", "1e-3", "--horizon", "1", "--threads", "1"]
+    common = ["--dt", "1e-3", "--horizon", "1", "--workers", "1"]
     assert main(["map", "--controller", "raibert", "--grid", "8x4", *common,
                  "--out", str(root / "map"), "--json"]) == 0  # fmt: skip
     assert main(["evaluate", "--controller", "raibert", "--compare", "none", "--n", "20",

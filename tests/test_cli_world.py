@@ -28,7 +28,7 @@ from test_bad_input import _fails
 
 DROP = ["--controller", "raibert", "--body-angle", "0.3", "--hip-angle", "-0.6"]
 #: Short runs: 1 s at dt = 5e-4 is 2,000 steps.
-QUICK = ["--horizon", "1", "--dt", "5e-4", "--threads", "1"]
+QUICK = ["--horizon", "1", "--dt", "5e-4", "--workers", "1"]
 TERRAIN = "steps:height=0.05,width=0.5,seed=1"
 PUSH = "0.5:1.0"
 
@@ -272,7 +272,7 @@ def test_map_and_report_record_the_world(
 
     out = tmp_path / "r"
     argv = ["report", "--controllers", "raibert", "--n", "4", "--horizons", "1", "--grid", "2x2"]
-    argv += ["--dt", "5e-4", "--threads", "1", "--strobe-duration", "0.5", "--no-dt-check"]
+    argv += ["--dt", "5e-4", "--workers", "1", "--strobe-duration", "0.5", "--no-dt-check"]
     assert main([*argv, "--terrain", TERRAIN, "--out", str(out)]) == 0
     capsys.readouterr()
     for path in (out / "report.json", out / "data" / "evaluation" / "config.json",
@@ -285,7 +285,7 @@ def _ceiling(out: Path, push: str) -> list[str]:
     return [
         "ceiling", "--controller", "raibert", "--pool", "12", "--n", "1", "--seed", "3",
         "--knots", "5", "--horizon", "1", "--popsize", "8", "--evals-per-start", "20",
-        "--threads", "1", "--push", push, "--param", "M=12", "--json", "--out", str(out),
+        "--workers", "1", "--push", push, "--param", "M=12", "--json", "--out", str(out),
     ]  # fmt: skip
 
 

@@ -401,7 +401,7 @@ def test_cli_json_matches_the_library(
     d = _run_json(
         capsys,
         ["evaluate", "--controller", "raibert", "--starts", str(tmp_path / "s.csv"),
-         "--dt", str(DT), "--threads", "1", "--json"],
+         "--dt", str(DT), "--workers", "1", "--json"],
     )  # fmt: skip
     ref = simulate(drop_states(phi, alpha), make_controller("raibert"), dt=DT, horizon=5.0)
     assert d["n"] == 6
@@ -420,7 +420,7 @@ def test_cli_out_and_compare(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     d = _run_json(
         capsys,
         ["evaluate", "--controller", "raibert", "--n", "40", "--seed", "4", "--dt", str(DT),
-         "--horizons", "5,10", "--compare", "none", "--threads", "1", "--json",
+         "--horizons", "5,10", "--compare", "none", "--workers", "1", "--json",
          "--out", str(out)],
     )  # fmt: skip
     assert d["compare"]["label"] == "none"
@@ -452,7 +452,7 @@ def test_cli_out_and_compare(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 def test_cli_text_output_and_progress_bar(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["evaluate", "--controller", "raibert", "--n", "20", "--dt", str(DT), "--threads", "1"]
+    argv = ["evaluate", "--controller", "raibert", "--n", "20", "--dt", str(DT), "--workers", "1"]
 
     class Terminal(io.StringIO):
         def isatty(self) -> bool:

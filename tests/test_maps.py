@@ -213,7 +213,7 @@ def test_single_controller_map_uses_the_paper_colour(small_map: MapData, tmp_pat
 def test_cli_map_and_redraw(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "map"
     argv = ["map", "--controller", "raibert", "--compare", "none", "--grid", "12x6",
-            "--dt", str(DT), "--threads", "1", "--out", str(out), "--json"]  # fmt: skip
+            "--dt", str(DT), "--workers", "1", "--out", str(out), "--json"]  # fmt: skip
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     data = load_map(out)
@@ -235,7 +235,7 @@ def test_cli_map_at_full_resolution_over_a_short_horizon(
     # 5 s), over 1 ms (5 steps): the whole pipeline at full resolution in seconds.
     out = tmp_path / "full"
     argv = ["map", "--controller", "raibert", "--dt", "2e-4", "--horizon", "0.001",
-            "--threads", "1", "--out", str(out), "--json"]  # fmt: skip
+            "--workers", "1", "--out", str(out), "--json"]  # fmt: skip
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["grid"] == [180, 90] and summary["cells"] == 16_200

@@ -103,7 +103,7 @@ def test_nominal_is_evaluate_controller_bit_for_bit_and_starts_are_paired() -> N
 def test_command_writes_the_four_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "rob"
     argv = ["robustness", "--controller", "raibert", "--controller", "learned", "--n", str(N),
-            "--horizon", "1", "--dt", "5e-4", "--threads", "1",
+            "--horizon", "1", "--dt", "5e-4", "--workers", "1",
             "--conditions", "nominal,M+20%,steps-8cm-s1", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     err = capsys.readouterr().err.strip().splitlines()
@@ -161,7 +161,7 @@ def test_bad_input(
 def test_merge_puts_measurements_side_by_side(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    common = ["--n", str(N), "--horizon", "1", "--dt", "5e-4", "--threads", "1",
+    common = ["--n", str(N), "--horizon", "1", "--dt", "5e-4", "--workers", "1",
               "--conditions", "nominal,K_G-20%"]  # fmt: skip
     a, b, both = tmp_path / "a", tmp_path / "b", tmp_path / "both"
     assert main(["robustness", "--controller", "raibert", *common, "--out", str(a)]) == 0

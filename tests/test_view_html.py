@@ -34,7 +34,7 @@ def map_dir(tmp_path_factory) -> Path:
         threads=1, labels=("learned", "raibert"),
     )  # fmt: skip
     m.save(d)
-    assert main(["view", str(d), "--every", "3", "--threads", "1"]) == 0
+    assert main(["view", str(d), "--every", "3", "--workers", "1"]) == 0
     return d
 
 
@@ -136,10 +136,10 @@ def test_view_of_a_missing_or_empty_directory(tmp_path, capsys):
 def test_view_of_a_report_directory(tmp_path):
     out = tmp_path / "report"
     argv = ["report", "--controllers", "raibert,none", "--n", "30", "--horizons", "1,2",
-            "--grid", "12x6", "--no-dt-check", "--dt", str(DT), "--threads", "1",
+            "--grid", "12x6", "--no-dt-check", "--dt", str(DT), "--workers", "1",
             "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
-    assert main(["view", str(out), "--every", "3", "--threads", "1"]) == 0
+    assert main(["view", str(out), "--every", "3", "--workers", "1"]) == 0
     d = _data(out / "view.html")
     labels = [c["label"] for c in d["controllers"]]
     assert sorted(labels) == ["none", "raibert"]

@@ -48,7 +48,9 @@ from hopper.commands.common import (
     add_controller_options,
     add_model_options,
     add_success_option,
+    add_workers_option,
     check_output_dir,
+    check_workers,
     model_from_args,
     output_lock,
     param_changes_from_args,
@@ -161,9 +163,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help=f"evaluate only the first N starts of the frozen set (default: all "
         f"{EVAL_SET_SIZE:,})",
     )  # fmt: skip
-    p.add_argument(
-        "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
-    )
+    add_workers_option(p)
     p.add_argument(
         "--concurrent", type=int, default=8,
         help="starts searched together in one simulation batch (speed only; default: 8)",
@@ -196,8 +196,7 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
             raise CLIError(option, value, f"must be an integer >= {low}")
     if args.seed < 0:
         raise CLIError("--seed", args.seed, "must be a non-negative integer")
-    if args.threads < 0:
-        raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
+    check_workers(args)
     for option, value in (
         ("--sigma0", args.sigma0),
         ("--dt-search", args.dt_search),
@@ -399,7 +398,7 @@ def _evaluate_pool(
     with progress_bar(pool.n, enabled=not args.json, desc="evaluate") as progress:
         ev = evaluate_controller(
             nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
-            horizons=(horizon,), threads=args.threads, progress=progress, criterion=args.success,
+            horizons=(horizon,), threads=args.workers, progress=progress, criterion=args.success,
         )  # fmt: skip
     pool.t_fall = ev.t_fall
     if args.success != "com":
@@ -672,7 +671,7 @@ def _study(
 
         found = search_ceiling(
             x0, rng=rng, settings=settings, model=model, controller=nc.controller,
-            done=done, progress=record, concurrent=args.concurrent, threads=args.threads,
+            done=done, progress=record, concurrent=args.concurrent, threads=args.workers,
             world=None if world.nominal else world,
         )  # fmt: skip
     wall = time.perf_counter() - start
@@ -696,7 +695,7 @@ def _study(
         }
         for r in found
     ]
-    config["threads"] = args.threads
+    config["threads"] = args.workers
     config["concurrent"] = args.concurrent
     config["provenance"] = provenance()
     config = json_ready(config)

@@ -396,3 +396,41 @@ def add_success_option(p: argparse.ArgumentParser) -> None:
         "COM stays above the ground), clear (also hip and body), upright (clear, and upright "
         "and nearly still through the last second); all three are reported (default: com)",
     )
+
+
+#: What ``--workers`` means on every command that simulates.
+WORKERS_HELP = "cores the simulator uses (default 0: all cores; 1: serial, one thread)"
+
+
+class _CountOption(argparse.Action):
+    """Stores the value and the spelling typed (``--workers`` or ``--threads``), so an error
+    names the option the user wrote."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: Any,
+        option_string: str | None = None,
+    ) -> None:
+        setattr(namespace, self.dest, values)
+        setattr(namespace, f"{self.dest}_option", option_string)
+
+
+def add_workers_option(
+    p: argparse.ArgumentParser | argparse._ArgumentGroup, *, help: str = WORKERS_HELP
+) -> None:
+    """``--workers N`` (how many cores the simulator uses); ``--threads N`` is the older
+    spelling, still accepted.  The value is ``args.workers``."""
+    p.add_argument(
+        "--workers", "--threads", dest="workers", type=int, default=0, metavar="N",
+        action=_CountOption, help=f"{help} (also spelt --threads)",
+    )  # fmt: skip
+
+
+def check_workers(args: argparse.Namespace) -> int:
+    """``args.workers`` if it is 0 or positive; else a :class:`CLIError` naming the option."""
+    if args.workers < 0:
+        option = getattr(args, "workers_option", None) or "--workers"
+        raise CLIError(option, args.workers, "must be 0 (all cores) or a positive count")
+    return int(args.workers)

@@ -36,9 +36,11 @@ from hopper.commands.common import (
     add_controller_options,
     add_model_options,
     add_success_option,
+    add_workers_option,
     check_count,
     check_horizon,
     check_output_dir,
+    check_workers,
     model_from_args,
     positive_float,
     require_dask,
@@ -168,9 +170,7 @@ def add_numerics_options(p: argparse.ArgumentParser) -> None:
         "--integrator adaptive only the grid of the horizons and of recorded samples",
     )  # fmt: skip
     add_integrator_options(p)
-    p.add_argument(
-        "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
-    )
+    add_workers_option(p)
     p.add_argument(
         "--backend",
         choices=("local", "dask"),
@@ -220,7 +220,7 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
     from hopper.evaluate.dask_backend import DaskBackend
 
     try:
-        backend = DaskBackend(args.scheduler or None, workers=args.threads or None)
+        backend = DaskBackend(args.scheduler or None, workers=args.workers or None)
     except ConnectionError as exc:
         raise CLIError("--scheduler", args.scheduler or "(local cluster)", str(exc)) from None
     with backend:
@@ -246,8 +246,7 @@ def check_numerics(
 ) -> None:
     positive_float("--dt", args.dt)
     integrator_options(args)
-    if args.threads < 0:
-        raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
+    check_workers(args)
     for T in horizons:
         check_horizon(horizon_option, T, args.dt)
         try:
@@ -391,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
         for nc in controllers:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, world=world, dt=args.dt,
-                horizons=horizons, threads=args.threads, progress=progress,
+                horizons=horizons, threads=args.workers, progress=progress,
                 dt_check=args.dt_check, simulator=simulator, criterion=args.success,
                 **integrator_options(args),
             )  # fmt: skip

@@ -90,14 +90,14 @@ def run(args: argparse.Namespace) -> int:
     ):
         data = compute_map(
             a.controller, grid=grid, model=model, world=world, dt=args.dt, horizon=horizon,
-            compare=None if b is None else b.controller, threads=args.threads,
+            compare=None if b is None else b.controller, threads=args.workers,
             progress=progress, labels=(a.label, None if b is None else b.label),
             simulator=simulator, criterion=args.success, **integrator_options(args),
         )  # fmt: skip
     data.config["controller"] = {**data.config["controller"], **a.describe()}
     if b is not None:
         data.config["compare"] = {**data.config["compare"], **b.describe()}
-    data.config["threads"] = args.threads
+    data.config["threads"] = args.workers
     data.config["provenance"] = provenance()
     npz = data.save(out)
     pictures = save_map_figures(data, out)

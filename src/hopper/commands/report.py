@@ -212,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
         for nc in named:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, world=world, dt=args.dt,
-                horizons=horizons, threads=args.threads, progress=progress, dt_check=dt_check,
+                horizons=horizons, threads=args.workers, progress=progress, dt_check=dt_check,
                 simulator=simulator, criterion=args.success, **integrator_options(args),
             )  # fmt: skip
             evaluations.append((nc, ev))
@@ -221,7 +221,7 @@ def run(args: argparse.Namespace) -> int:
                 m = compute_map(
                     nc.controller, grid=grid, model=model, world=world, dt=args.dt,
                     horizon=horizons[0],
-                    threads=args.threads, progress=progress, labels=(nc.label, None),
+                    threads=args.workers, progress=progress, labels=(nc.label, None),
                     simulator=simulator, criterion=args.success, **integrator_options(args),
                 )  # fmt: skip
                 m.config["controller"] = {**m.config["controller"], **nc.describe()}

@@ -32,6 +32,7 @@ from hopper.analysis.ros import Evaluation, json_ready
 from hopper.analysis.stats import wilson_interval
 from hopper.commands.common import (
     CLIError,
+    add_workers_option,
     check_count,
     check_output_dir,
     output_lock,
@@ -69,9 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )  # fmt: skip
     p.add_argument("--horizon", type=float, default=20.0, help="horizon T [s] (default 20)")
     p.add_argument("--dt", type=float, default=5e-4, help="RK4 step [s] (default 5e-4)")
-    p.add_argument(
-        "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
-    )
+    add_workers_option(p)
     p.add_argument(
         "--conditions", default=None, metavar="NAME,NAME,...",
         help="only these conditions of the suite (names or patterns such as steps-*, "
@@ -287,7 +286,7 @@ def _measure(
 
     for nc in controllers:
         run_suite(
-            nc.controller, conditions, args.n, horizon, args.dt, args.threads, reporter(nc.label)
+            nc.controller, conditions, args.n, horizon, args.dt, args.workers, reporter(nc.label)
         )
     wall = time.perf_counter() - t0
     prov = provenance()
@@ -299,7 +298,7 @@ def _measure(
             "horizon": horizon,
             "dt": args.dt,
             "integrator": "rk4",
-            "threads": args.threads,
+            "threads": args.workers,
             "criteria": list(CRITERIA),
             "confidence": 0.95,
             "starts": {**starts, "used": f"the first {args.n}"},

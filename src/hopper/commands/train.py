@@ -67,7 +67,11 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--out", required=True, help="run directory")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    p.add_argument("--workers", type=int, default=None, help="workers (0: one per core)")
+    p.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help="cores the training uses: the backend's workers, or the simulator's threads for "
+        "PPO (0: one per core; default: the configuration's run.workers / ppo.threads)",
+    )  # fmt: skip
     p.add_argument("--seed", type=int, default=None, help="root seed of the run")
     p.add_argument(
         "--backend",

@@ -27,7 +27,7 @@ from hopper.analysis.replays import (
     record_drops,
     thinned_cells,
 )
-from hopper.commands.common import CLIError
+from hopper.commands.common import CLIError, add_workers_option, check_workers
 from hopper.controllers import (
     CONTROLLER_NAMES,
     Controller,
@@ -63,7 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="weights file of a controller whose recorded file is not here (repeatable)",
     )  # fmt: skip
     p.add_argument("--no-drops", action="store_true", help="no animations (nothing simulated)")
-    p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores)")
+    add_workers_option(p)
     p.set_defaults(func=run)
 
 
@@ -258,7 +258,7 @@ def _drops(
     rep = record_drops(
         controller, m.body_angle[ii], m.hip_angle[jj], model=model,
         dt=float(m.config.get("dt", 1e-4)), horizon=m.horizon, fps=args.fps, cells=(ii, jj),
-        threads=args.threads, config={"key": key, "label": label},
+        threads=args.workers, config={"key": key, "label": label},
     )  # fmt: skip
     rep.save(path)
     return rep
@@ -272,8 +272,7 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("--every", args.every, "must be a positive number of cells")
     if not (np.isfinite(args.fps) and args.fps > 0):
         raise CLIError("--fps", args.fps, "must be a positive number of frames per second")
-    if args.threads < 0:
-        raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
+    check_workers(args)
     overrides: dict[str, str] = {}
     for item in args.weights:
         label, sep, file = item.partition("=")
