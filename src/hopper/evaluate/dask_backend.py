@@ -203,7 +203,7 @@ class DaskBackend(_BackendBase):
     no_worker_timeout : an evaluation that has no worker to run on for this long raises
         :class:`ClusterError` instead of waiting for ever [s].
     warm_up : run the kernel once on every worker at connection, so that numba's first-call
-        compilation (about 10 s without a cache) is not charged to the first evaluation.
+        compilation (slow without a cache) is not charged to the first evaluation.
 
     Raises
     ------

@@ -32,11 +32,10 @@ load the strategy is rebuilt and the whole run replayed, ask by ask (the asks re
 generator; the told losses are fed back); a SHA-256 digest chained over every asked batch and the
 generator's final state must then match the saved ones, so a replay that diverged (another pycma
 or NumPy version, another BLAS) is an error, never a silent change of run. Replay costs one
-pycma ask/tell per iteration, without evaluations: in n = 302 (λ = 21) about 2 ms per iteration
-with the diagonal covariance and 70-110 ms with the full one (its eigendecompositions dominate;
-measured on a shared 2-core machine), i.e. 2 s or 2 min per 1000 iterations, small next to
-the simulations of a batch (21 candidates times every training start). The state holds the
-``n_evaluations`` told losses (8 bytes each), not the asked points.
+pycma ask/tell per iteration, without evaluations (with the full covariance its
+eigendecompositions dominate), small next to the simulations of a batch (``popsize``
+candidates times every training start; see benchmarks/README.md, section "CMA-ES resume").
+The state holds the ``n_evaluations`` told losses (8 bytes each), not the asked points.
 
 Losses: ``+inf`` (a diverged simulation; the base class turns ``NaN`` into it) is passed to
 pycma as is; pycma ranks it last. ``current`` is the distribution mean ``m``, which is not

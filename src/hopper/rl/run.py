@@ -77,12 +77,12 @@ class EvalSettings:
 class SelectSettings:
     """Checkpoint selection: keep the policy that does best on validation starts.
 
-    Single PPO checkpoints are noisy: continued past its best point a run can lose most of
-    what it had (measured: 58.25% upright@20s on 2,000 frozen starts after 40,000 s, 51.85%
-    after 60,000 s more).  Every ``every`` simulated seconds the deterministic policy is
-    measured on ``n`` random drops of the paper's distribution drawn with seed ``seed`` (never
-    the frozen evaluation set, metric.md §1), on the plant and terrain it trains on, under
-    ``success`` at ``horizon``; ``best.npz`` is the best of these and the final policy.
+    Single PPO checkpoints are noisy: continued past its best point a run can lose much of
+    what it had (see README, section "Headline", the two stages).  Every ``every`` simulated
+    seconds the deterministic policy is measured on ``n`` random drops of the paper's
+    distribution drawn with seed ``seed`` (never the frozen evaluation set, metric.md §1), on
+    the plant and terrain it trains on, under ``success`` at ``horizon``; ``best.npz`` is the
+    best of these and the final policy.
     """
 
     every: float = field(
