@@ -17,11 +17,37 @@ def _modules() -> dict[str, Path]:
     return out
 
 
-def _imports(name: str, path: Path, known: set[str]) -> set[str]:
-    """Every module of the package that ``name`` imports anywhere in its file."""
+def _dynamic_target(node: ast.Call) -> str | None:
+    """The module named by ``importlib.import_module(...)`` or ``__import__(...)``: the string,
+    or the constant head of an f-string up to its last dot (``f"hopper.commands.{x}"`` names
+    ``hopper.commands``)."""
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+    if name not in ("import_module", "__import__") or not node.args:
+        return None
+    arg = node.args[0]
+    if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+        return arg.value
+    if isinstance(arg, ast.JoinedStr) and arg.values:
+        head = arg.values[0]
+        if isinstance(head, ast.Constant) and isinstance(head.value, str) and "." in head.value:
+            return head.value.rsplit(".", 1)[0]
+    return None
+
+
+def _parents(module: str) -> set[str]:
+    parts = module.split(".")
+    return {".".join(parts[:k]) for k in range(1, len(parts))}
+
+
+def _imports(name: str, path: Path, known: set[str], text: str | None = None) -> set[str]:
+    """Every module of the package that ``name`` imports anywhere in its file: at the top, inside
+    functions (lazy), by ``importlib``, and the packages that importing a submodule runs (the
+    ``__init__`` of ``a.b`` for ``import a.b.c``, unless ``name`` itself lies inside ``a.b``)."""
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    tree = ast.parse(text if text is not None else path.read_text(encoding="utf-8"))
     found: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
@@ -33,6 +59,12 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
                 module = node.module or ""
             found.add(module)
             found |= {f"{module}.{a.name}" for a in node.names}
+        elif isinstance(node, ast.Call):
+            target = _dynamic_target(node)
+            if target is not None:
+                found.add(target)
+    own = _parents(name) | {name}
+    found |= {p for m in list(found) for p in _parents(m)} - own
     return {m for m in found if m in known and m != name}
 
 
@@ -89,6 +121,40 @@ def test_only_the_command_line_imports_the_commands() -> None:
     offenders = {
         m: sorted(d for d in deps if d.startswith("hopper.commands"))
         for m, deps in graph.items()
-        if m not in ("hopper.cli", "hopper.__main__") and not m.startswith("hopper.commands")
+        if m != "hopper.cli" and not m.startswith("hopper.commands")
     }
     assert {m: d for m, d in offenders.items() if d} == {}
+
+
+def test_the_import_finder_sees_every_kind_of_import() -> None:
+    known = {"hopper", "hopper.a", "hopper.a.x", "hopper.b", "hopper.c", "hopper.commands",
+             "hopper.commands.y", "hopper.d"}  # fmt: skip
+    text = """
+import importlib
+from hopper.a.x import f
+from . import b
+
+
+def lazy():
+    from hopper.c import g
+    importlib.import_module(f"hopper.commands.{g}")
+    return __import__("hopper.d")
+"""
+    found = _imports("hopper.m", SRC / "hopper" / "m.py", known, text)
+    # hopper.a: importing hopper.a.x runs the package's __init__ first.
+    assert found == {"hopper", "hopper.a", "hopper.a.x", "hopper.b", "hopper.c",
+                     "hopper.commands", "hopper.d"}  # fmt: skip
+    # The packages a module lies in are not imports of it (they are being imported already),
+    # unless it names them.
+    inner = SRC / "hopper" / "a" / "x.py"
+    assert _imports("hopper.a.x", inner, known | {"hopper.a.w"}, "import hopper.a.w") == {
+        "hopper.a.w"
+    }
+    assert _imports("hopper.a.x", inner, known, "from hopper.a import z") == {"hopper.a"}
+
+
+def test_only_the_command_line_imports_the_commands_even_lazily() -> None:
+    """``hopper.__main__`` goes through ``hopper.cli``; no other module names the commands."""
+    graph = _graph()
+    assert graph["hopper.__main__"] == {"hopper.cli"}
+    assert "hopper.commands" in graph["hopper.cli"]
