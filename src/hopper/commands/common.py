@@ -424,7 +424,7 @@ def add_workers_option(
     spelling, still accepted.  The value is ``args.workers``."""
     p.add_argument(
         "--workers", "--threads", dest="workers", type=int, default=0, metavar="N",
-        action=_CountOption, help=f"{help} (also spelt --threads)",
+        action=_CountOption, help=help,
     )  # fmt: skip
 
 
