@@ -42,6 +42,7 @@ from hopper.controllers import NetworkSpec
 from hopper.integrate import CAUSE_NAMES
 from hopper.io import to_json
 from hopper.rl.ppo import PPOSettings, load_run, save_run, train_ppo
+from hopper.starts import StartSet, random_starts
 
 HORIZON = 5.0  # paper §3: T = 5 s (default episode length)
 
@@ -86,7 +87,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--clip-range", type=float, default=0.2)
     p.add_argument("--log-std-init", type=float, default=-1.0, help="initial log std of actions")
     p.add_argument("--net-arch", default="64,64", help="hidden layer sizes of policy and value")
-    p.add_argument("--threads", type=int, default=1, help="simulator threads (0: all cores)")
+    p.add_argument(
+        "--workers", "--threads", dest="workers", type=int, default=1, metavar="N",
+        help="cores the simulator uses (0: all cores; default 1; also spelt --threads)",
+    )  # fmt: skip
     p.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads")
     p.add_argument(
         "--n-eval", type=int, default=None,
@@ -115,7 +119,7 @@ def settings_from_args(args: argparse.Namespace) -> PPOSettings:
         "n_steps": args.n_steps, "batch_size": args.batch_size, "n_epochs": args.n_epochs,
         "learning_rate": args.learning_rate, "ent_coef": args.ent_coef,
         "clip_range": args.clip_range, "log_std_init": args.log_std_init, "net_arch": net_arch,
-        "threads": args.threads, "torch_threads": args.torch_threads,
+        "threads": args.workers, "torch_threads": args.torch_threads,
     }  # fmt: skip
     try:
         if args.smoke:
@@ -170,22 +174,19 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     )  # fmt: skip
     model_params = preset(env["preset"])
     try:
-        from hopper.evalset import load_eval_set
+        from hopper.evalset import frozen_starts
 
-        es = load_eval_set(model_params)
-        source = es.describe()
-        phi, alpha, states = es.body_angle, es.hip_angle, es.states
+        starts = frozen_starts(model=model_params)
     except (ImportError, ValueError) as exc:
         # Without the frozen set, a fixed-seed sample of the same distribution (said so).
-        from hopper.initial_conditions import sample_starts
-
         log(f"frozen evaluation set unavailable ({exc}); using 10,000 starts of seed 20021005")
-        phi, alpha, states = sample_starts(10_000, np.random.default_rng(20021005), model_params)
-        source = {"source": "sampled", "n": 10_000, "seed": 20021005}
-    n = states.shape[0] if args.n_eval is None else min(args.n_eval, states.shape[0])
-    if n < states.shape[0]:
-        source = {**source, "subset": f"first {n} of {states.shape[0]}", "n": n}
-    phi, alpha, states = phi[:n], alpha[:n], states[:n]
+        drawn = random_starts(10_000, 20021005, model_params)
+        starts = StartSet(
+            drawn.body_angle, drawn.hip_angle, drawn.states,
+            {"source": "sampled", "n": 10_000, "seed": 20021005},
+        )  # fmt: skip
+    starts = starts.first(starts.n if args.n_eval is None else min(args.n_eval, starts.n))
+    n, states, source = starts.n, starts.states, starts.describe()
     source["sha256_states"] = states_sha256(states)
     spec = NetworkSpec(
         input_shift=tuple(record["observation_scaling"]["input_shift"]),
@@ -199,7 +200,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     log(f"evaluating on {n} starts ({source['source']})")
     t0 = time.perf_counter()
     out = rollout_policy(
-        policy, states, config=cfg, batch_size=args.eval_batch, threads=args.threads
+        policy, states, config=cfg, batch_size=args.eval_batch, threads=args.workers
     )
     wall = time.perf_counter() - t0
     success = (~out["fell"])[None, :]
@@ -215,7 +216,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
         success=success,
         body_clear=success & (out["min_body_height"] > 0.0)[None, :],
         states_sha256=states_sha256(states),
-        threads=args.threads,
+        threads=args.workers,
         wall_time=wall,
     )
     description = PolicyDescription(
@@ -228,7 +229,7 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
             "training_sim_seconds": record.get("simulated_seconds"),
         }
     )
-    from hopper.commands.evaluate import NamedController, StartSet, write_evaluation
+    from hopper.analysis.pages import NamedController, write_evaluation
 
     named = NamedController(description, "ppo")  # type: ignore[arg-type]
     summary = ev.to_dict()
@@ -237,7 +238,8 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
     summary["starts"] = source
     summary["control_dt"] = cfg.control_dt
     write_evaluation(
-        args.out, [(named, ev)], StartSet(phi, alpha, states, source), summary,
+        args.out, [(named, ev)], StartSet(starts.body_angle, starts.hip_angle, states, source),
+        summary,
         extra_config={"command": "scripts/train_ppo.py", "control_dt": cfg.control_dt,
                       "training": {k: v for k, v in record.items() if k != "curve"}},
     )  # fmt: skip

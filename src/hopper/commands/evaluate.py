@@ -23,23 +23,24 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import NamedController, StartSet, paired_dicts, write_evaluation
+from hopper.analysis.pages import NamedController, paired_dicts, write_evaluation
 from hopper.analysis.ros import (
     Evaluation,
     Simulator,
     evaluate_controller,
     json_ready,
     revolution_counts,
-    states_sha256,
 )
 from hopper.commands.common import (
     CLIError,
     add_controller_options,
     add_model_options,
     add_success_option,
+    add_workers_option,
     check_count,
     check_horizon,
     check_output_dir,
+    check_workers,
     model_from_args,
     positive_float,
     require_dask,
@@ -48,12 +49,11 @@ from hopper.commands.common import (
     world_from_args,
 )
 from hopper.controllers import CONTROLLER_NAMES
-from hopper.evalset import load_eval_set
-from hopper.initial_conditions import sample_starts
+from hopper.evalset import frozen_starts
 from hopper.integrate import horizon_steps
 from hopper.io import file_sha256, to_json
 from hopper.params import ModelParams
-from hopper.starts import read_starts
+from hopper.starts import StartSet, random_starts, read_starts
 from hopper.weights import SHIPPED_WEIGHTS, load_controller
 
 #: Default step for measurements: the accuracy reference of model.md §9.
@@ -134,26 +134,17 @@ def starts_from_args(args: argparse.Namespace, model: ModelParams) -> StartSet:
                 f"{st.n_hip_out_of_range} of {st.n} starts have hip angles outside the paper's "
                 "range; the area in rad² assumes the paper's rectangle"
             )
-        return StartSet(st.body_angle, st.hip_angle, st.states, st.describe())
+        return st
     if args.n is not None:
         check_count("--n", args.n)
         seed = 0 if args.seed is None else args.seed
         if seed < 0:
             raise CLIError("--seed", seed, "must be a non-negative integer")
-        phi, alpha, states = sample_starts(args.n, np.random.default_rng(seed), model)
-        source = {
-            "source": "sampled",
-            "n": args.n,
-            "seed": seed,
-            "generator": "numpy.random.default_rng(seed); paper §5.3 distribution",
-            "sha256": states_sha256(states),
-        }
-        return StartSet(phi, alpha, states, source)
+        return random_starts(args.n, seed, model)
     try:
-        es = load_eval_set(model)
+        return frozen_starts(model=model)
     except ValueError as exc:
         raise CLIError("--starts", "(frozen evaluation set)", str(exc)) from None
-    return StartSet(es.body_angle, es.hip_angle, es.states, es.describe())
 
 
 # --------------------------------------------------------------------------- options
@@ -179,9 +170,7 @@ def add_numerics_options(p: argparse.ArgumentParser) -> None:
         "--integrator adaptive only the grid of the horizons and of recorded samples",
     )  # fmt: skip
     add_integrator_options(p)
-    p.add_argument(
-        "--threads", type=int, default=0, help="threads (default 0: all cores; 1: serial)"
-    )
+    add_workers_option(p)
     p.add_argument(
         "--backend",
         choices=("local", "dask"),
@@ -231,7 +220,7 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
     from hopper.evaluate.dask_backend import DaskBackend
 
     try:
-        backend = DaskBackend(args.scheduler or None, workers=args.threads or None)
+        backend = DaskBackend(args.scheduler or None, workers=args.workers or None)
     except ConnectionError as exc:
         raise CLIError("--scheduler", args.scheduler or "(local cluster)", str(exc)) from None
     with backend:
@@ -257,8 +246,7 @@ def check_numerics(
 ) -> None:
     positive_float("--dt", args.dt)
     integrator_options(args)
-    if args.threads < 0:
-        raise CLIError("--threads", args.threads, "must be 0 (all cores) or a positive count")
+    check_workers(args)
     for T in horizons:
         check_horizon(horizon_option, T, args.dt)
         try:
@@ -402,7 +390,7 @@ def run(args: argparse.Namespace) -> int:
         for nc in controllers:
             ev = evaluate_controller(
                 nc.controller, starts.states, model=model, world=world, dt=args.dt,
-                horizons=horizons, threads=args.threads, progress=progress,
+                horizons=horizons, threads=args.workers, progress=progress,
                 dt_check=args.dt_check, simulator=simulator, criterion=args.success,
                 **integrator_options(args),
             )  # fmt: skip
