@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-__all__ = ["plot_learning_curve", "read_log"]
+__all__ = ["plot_learning_curve", "plot_ppo_curve", "read_log"]
 
 _COLOURS = {
     "line_search": "tab:blue",
@@ -106,3 +106,33 @@ def plot_learning_curve(
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=dpi, format=target.suffix.lstrip(".") or "png")
     return target
+
+
+def plot_ppo_curve(record: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+    """PPO's learning curve: mean episode length [s] against simulated training time [s] (PNG).
+
+    ``record`` is PPO's ``training.json`` (:func:`hopper.rl.ppo.save_run`): its ``curve`` rows
+    hold ``simulated_s`` and ``mean_episode_s``.
+    """
+    from hopper.viz.strobe import save_figure
+
+    curve = record.get("curve") or []
+    x = np.array([r["simulated_s"] for r in curve], dtype=float)
+    y = np.array([r["mean_episode_s"] for r in curve], dtype=float)
+    horizon = float(record.get("env", {}).get("horizon", 5.0))
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot(x, y, marker="o" if x.size < 30 else None, ms=3, lw=1.5, color="tab:blue")
+    ax.axhline(horizon, color="0.4", lw=0.8, ls="--", label=f"horizon T = {horizon:g} s")
+    ax.set_xlabel("simulated training time [s] (all episodes, up to the falls)")
+    ax.set_ylabel("mean episode length [s] (last 100 episodes)")
+    ax.set_ylim(0.0, horizon * 1.05)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(
+        f"PPO learning curve (seed {record.get('seed')}, {record.get('episodes')} episodes, "
+        f"{float(record.get('simulated_seconds', 0.0)):.0f} simulated s)",
+        fontsize="medium",
+    )
+    return save_figure(fig, path)

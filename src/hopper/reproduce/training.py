@@ -1,0 +1,172 @@
+"""The training step of a reproduction: PPO, the paper's recipe or CMA-ES into ``trained.npz``.
+
+``ppo`` trains with :func:`hopper.rl.ppo.train_ppo` and exports the policy as a sampled-and-held
+MLP controller; ``paper`` and ``cma-es`` run :class:`hopper.train.Trainer` in ``train/`` with the
+budget's configuration file and overrides (continuing an interrupted run of the same
+configuration from its checkpoint).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+from hopper.io import read_json
+from hopper.reproduce.budgets import ReproduceSettings, config_path
+from hopper.reproduce.steps import Context
+
+__all__ = ["network_train_config", "ppo_settings", "step_train"]
+
+
+def network_train_config(settings: ReproduceSettings) -> Any:
+    """The :class:`hopper.config.TrainConfig` of a network method under the settings' budget."""
+    from hopper.config import load_config
+
+    file, overrides = settings.plan.configs[settings.method]
+    return load_config(
+        config_path(file),
+        overrides,
+        **{"run.seed": settings.seed, "run.workers": settings.workers},
+    )
+
+
+def ppo_settings(settings: ReproduceSettings) -> Any:
+    """The :class:`hopper.rl.ppo.PPOSettings` of the settings' budget."""
+    from hopper.rl.ppo import PPOSettings
+
+    plan = settings.plan
+    if plan.ppo_tiny:
+        return PPOSettings.smoke(seed=settings.seed, sim_seconds=plan.ppo_sim_seconds)
+    return PPOSettings(
+        sim_seconds=plan.ppo_sim_seconds,
+        seed=settings.seed,
+        horizon=plan.ppo_horizon,
+        gamma=plan.ppo_gamma,
+    )
+
+
+def _train_config(ctx: Context) -> dict[str, Any]:
+    s = ctx.settings
+    if s.method == "ppo":
+        return {"method": "ppo", "ppo": ppo_settings(s).to_dict()}
+    cfg = network_train_config(s).to_dict()
+    # Execution keys change no result: leave them out of the hash.
+    cfg["run"] = {k: v for k, v in cfg["run"].items() if k == "seed"}
+    return {"method": s.method, "train_config": cfg}
+
+
+def step_train(ctx: Context) -> dict[str, Any]:
+    s = ctx.settings
+    outputs = ["trained.npz", "trained.json"]
+    outputs += (
+        ["train/policy.zip", "train/training.json"] if s.method == "ppo" else ["train/report.json"]
+    )
+    fn = (lambda: _train_ppo(ctx)) if s.method == "ppo" else (lambda: _train_network(ctx))
+    total = ppo_settings(s).env_steps if s.method == "ppo" else None
+    return ctx.runner.run(
+        "train",
+        f"train ({s.method}, budget {s.budget}, seed {s.seed})",
+        _train_config(ctx),
+        outputs,
+        fn,
+        total=total,
+        unit="step",
+    )
+
+
+def _fresh_dir(path: Path) -> None:
+    # The step's own sub-directory only: an earlier run's files must not mix with this one's.
+    if path.exists():
+        shutil.rmtree(path)
+    path.mkdir(parents=True)
+
+
+def _train_ppo(ctx: Context) -> dict[str, Any]:
+    from hopper.rl.ppo import export_controller, save_run, train_ppo
+    from hopper.weights import save_controller
+
+    settings = ppo_settings(ctx.settings)
+    done = [0]
+
+    def progress(row: dict[str, float]) -> None:
+        steps = int(row["env_steps"])
+        ctx.runner.advance(steps - done[0])
+        done[0] = steps
+
+    model, record = train_ppo(settings, progress=progress)
+    train_dir = ctx.out / "train"
+    _fresh_dir(train_dir)
+    save_run(train_dir, model, record)
+    controller = export_controller(model, record)
+    info = {
+        "method": "ppo",
+        "algorithm": record["algorithm"],
+        "simulations": record["episodes"],
+        "simulations_note": "episodes (one simulation from one start each)",
+        "simulated_seconds": record["simulated_seconds"],
+        "env_steps": record["env_steps"],
+        "wall_s": record["wall_s"],
+        "seed": settings.seed,
+        "settings": settings.to_dict(),
+    }
+    save_controller(
+        ctx.out / "trained.npz",
+        controller,
+        model=ctx.model.to_dict(),
+        extra={"training": info, "source": "hopper reproduce --method ppo"},
+    )
+    return info
+
+
+def _train_network(ctx: Context) -> dict[str, Any]:
+    from hopper.config import TrainConfig, diff_keys
+    from hopper.train import CheckpointError, Trainer
+    from hopper.weights import load_weights, save_weights
+
+    cfg = network_train_config(ctx.settings)
+    run_dir = ctx.out / "train"
+    resume = False
+    if (run_dir / "checkpoint" / "latest.json").exists():
+        # An interrupted run of the same configuration continues from its checkpoint (with the
+        # same result as an uninterrupted one); anything else starts afresh.
+        try:
+            saved = TrainConfig.from_dict(read_json(run_dir / "config.json")["config"])
+            resume = not diff_keys(cfg, saved, ignore=TrainConfig.EXECUTION_KEYS)
+        except (ValueError, KeyError, TypeError):
+            resume = False
+    if not resume:
+        _fresh_dir(run_dir)
+    try:
+        result = Trainer(cfg, run_dir, progress=ctx.train_progress).run(resume=resume)
+    except CheckpointError:
+        if not resume:
+            raise
+        # A damaged checkpoint (a killed copy, a full disk): the run starts afresh.
+        _fresh_dir(run_dir)
+        result = Trainer(cfg, run_dir, progress=ctx.train_progress).run(resume=False)
+    tr = result.report["training"]
+    w, spec, meta = load_weights(run_dir / "learned.npz")
+    info = {
+        "method": ctx.settings.method,
+        "algorithm": "paper §5 recipe"
+        if ctx.settings.method == "paper"
+        else "CMA-ES (diagonal) under the paper's schedule",
+        "simulations": tr["simulations"],
+        "simulations_note": "candidates x training starts",
+        "simulated_seconds": None,
+        "wall_s": tr["wall_seconds"],
+        "seed": ctx.settings.seed,
+        "budget_exhausted": tr.get("budget_exhausted"),
+    }
+    save_weights(
+        ctx.out / "trained.npz",
+        w,
+        spec,
+        model=meta.get("model"),
+        extra={
+            "training": {**meta.get("training", {}), **info},
+            "source": f"hopper reproduce --method {ctx.settings.method}",
+        },
+    )
+    return info
