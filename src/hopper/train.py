@@ -879,47 +879,74 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
         "provenance": provenance(),
     }
     write_json(tr.out / "report.json", report)
-    (tr.out / "report.md").write_text(_report_markdown(report))
+    from hopper.analysis.pages import write_text
+
+    write_text(tr.out / "report.md", _report_markdown(report))
     return report
 
 
 def _report_markdown(r: dict[str, Any]) -> str:
+    """``report.md``: the page of :func:`_report_blocks` (:mod:`hopper.analysis.pages`)."""
+    from hopper.analysis.pages import to_markdown
+
+    return to_markdown(_report_blocks(r))
+
+
+def _report_blocks(r: dict[str, Any]) -> list[Any]:
+    """The training report as :class:`hopper.analysis.pages.Block`, from ``report.json``."""
+    from hopper.analysis.pages import Block
+
     ev, tr = r["eval"], r["training"]
     es = ev["set"]
-    lines = [
-        "# Training report",
-        "",
-        f"ROS@{ev['horizon']:g}s on {es['used']} starts of "
-        + (
-            f"the frozen evaluation set (v{es.get('version')}, SHA-256 `{es.get('sha256')}`)"
-            if "sha256" in es
-            else f"a **fallback** set ({es['source']}; seed {es['seed']})"
-        )
-        + f", RK4 dt = {ev['dt']:g} s.",
-        "",
-        "| controller | successes | ROS | 95% interval | area [rad²] | mean survival [s] |",
-        "|---|---|---|---|---|---|",
+    b = [
+        Block("heading", "Training report", level=1),
+        Block(
+            "para",
+            f"ROS@{ev['horizon']:g}s on {es['used']} starts of "
+            + (
+                f"the frozen evaluation set (v{es.get('version')}, SHA-256 `{es.get('sha256')}`)"
+                if "sha256" in es
+                else f"a **fallback** set ({es['source']}; seed {es['seed']})"
+            )
+            + f", RK4 dt = {ev['dt']:g} s.",
+        ),
+        Block(
+            "table",
+            header=(
+                "controller",
+                "successes",
+                "ROS",
+                "95% interval",
+                "area [rad²]",
+                "mean survival [s]",
+            ),
+            rows=tuple(
+                (
+                    name,
+                    f"{s['successes']}/{s['n']}",
+                    f"{s['ros']:.4f}",
+                    f"[{s['ros_ci_low']:.4f}, {s['ros_ci_high']:.4f}]",
+                    f"{s['area']:.2f}",
+                    f"{s['rmst']:.3f}",
+                )
+                for name, s in r["results"].items()
+            ),
+        ),
+        Block(
+            "para", "Paired with Raibert's controller (exact McNemar test on the discordant pairs):"
+        ),
+        Block(
+            "para",
+            "\n".join(
+                f"- {key}: both {p['both']}, only {key.split('_vs_')[0]} {p['only_a']}, "
+                f"only raibert {p['only_b']}, neither {p['neither']}; p = {p['mcnemar_p']:.3g}"
+                for key, p in r["paired"].items()
+            ),
+        ),
+        Block("heading", "Training"),
     ]
-    for name, s in r["results"].items():
-        lines.append(
-            f"| {name} | {s['successes']}/{s['n']} | {s['ros']:.4f} | "
-            f"[{s['ros_ci_low']:.4f}, {s['ros_ci_high']:.4f}] | {s['area']:.2f} | {s['rmst']:.3f} |"
-        )
-    lines += [
-        "",
-        "Paired with Raibert's controller (exact McNemar test on the discordant pairs):",
-        "",
-    ]
-    for key, p in r["paired"].items():
-        lines.append(
-            f"- {key}: both {p['both']}, only {key.split('_vs_')[0]} {p['only_a']}, "
-            f"only raibert {p['only_b']}, neither {p['neither']}; p = {p['mcnemar_p']:.3g}"
-        )
     pre = tr["pretrain"]
-    lines += [
-        "",
-        "## Training",
-        "",
+    items = [
         f"- seed {tr['seed']}, {tr['n_starts']} training starts; {tr['simulations']} simulations "
         f"({tr['candidates']} candidates x starts) in {tr['wall_seconds']:.0f} s of wall time.",
         f"- starting network: {pre.get('source')}."
@@ -934,30 +961,40 @@ def _report_markdown(r: dict[str, Any]) -> str:
         f"{pre.get('network_train_survivors')} of {tr['n_starts']}.",
     ]
     if tr["budget_exhausted"]:
-        lines.append(
+        items.append(
             f"- the run's budget ran out ({tr['budget_exhausted']}); later stages skipped."
         )
     best = tr["best"]
     if best.get("reward") is not None:
-        lines.append(
+        items.append(
             f"- learned network: best candidate of stage {best['stage']} ({best['kind']}, "
             f"T = {best['horizon']} s), R = {best['reward']:.3f} "
             f"of at most {best['max_reward']:.3f}."
         )
-    lines += ["", "| stage | T [s] | stop | candidates | best R / max |", "|---|---|---|---|---|"]
+    b.append(Block("para", "\n".join(items)))
+    rows = []
     for s in tr["stages"]:
         if s["stage"] == "pretrain":
             continue
         stop = s.get("stop") or {"skipped": s.get("skipped")}
         br = s.get("best_reward")
         frac = f"{br / s['max_reward']:.3f}" if br is not None and s.get("max_reward") else "-"
-        lines.append(
-            f"| {s['stage']} | {s['horizon']} | {json.dumps(stop)} | "
-            f"{s.get('stage_candidates', 0)} | {frac} |"
+        rows.append(
+            (
+                str(s["stage"]), str(s["horizon"]), json.dumps(stop),
+                str(s.get("stage_candidates", 0)), frac,
+            )
+        )  # fmt: skip
+    b.append(
+        Block(
+            "table",
+            header=("stage", "T [s]", "stop", "candidates", "best R / max"),
+            rows=tuple(rows),
         )
+    )
     if r.get("learning_curve"):
-        lines += ["", f"![learning curve]({Path(r['learning_curve']).name})"]
-    return "\n".join(lines) + "\n"
+        b.append(Block("image", "learning curve", src=Path(r["learning_curve"]).name))
+    return b
 
 
 def _json_default(o: Any) -> Any:
