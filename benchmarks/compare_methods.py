@@ -55,6 +55,7 @@ import numpy as np
 from hopper.commands.common import CLIError
 from hopper.config import METHOD_SECTIONS, ConfigError, TrainConfig, diff_keys, load_config
 from hopper.io import atomic_path, provenance, read_json, report_path, write_json
+from hopper.runner import read_record, write_record
 from hopper.train import plan_stages
 from hopper.weights import load_weights
 
@@ -447,8 +448,10 @@ class Evaluator:
         from hopper.analysis.ros import evaluate_controller
 
         path = self.dir / f"{key}.json"
-        if path.exists():
-            return dict(read_json(path)["summary"])
+        # A record holding its key (hopper.runner): a damaged or foreign file is evaluated again.
+        cached = read_record(path, key)
+        if cached is not None and isinstance(cached.get("summary"), dict):
+            return dict(cached["summary"])
         t0 = time.monotonic()
         ev = evaluate_controller(
             controller,
@@ -461,8 +464,9 @@ class Evaluator:
         s = ev.summary()
         summary = {k: s[k] for k in ("n", "successes", "ros", "ros_ci_low", "ros_ci_high", "rmst")}
         summary["wall_seconds"] = round(time.monotonic() - t0, 3)
-        write_json(
+        write_record(
             path,
+            key,
             {
                 "label": label,
                 "summary": summary,

@@ -62,6 +62,7 @@ from hopper.initial_conditions import drop_states
 from hopper.integrate import CAUSE_NAMES, SuccessParams
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
+from hopper.runner import ItemStore, KeyMismatchError, read_record, write_record
 from hopper.world import FLAT, World
 
 #: Step of the controller's evaluation (the accuracy reference of model.md §9).
@@ -387,15 +388,11 @@ def _evaluate_pool(
         what["world"] = world.to_dict()
     key = _fingerprint(what)
     cache = out / EVALUATION_CACHE
-    if cache.exists():
-        try:
-            c = read_npz(cache)
-            if str(c["fingerprint"]) == key:
-                pool.t_fall = np.asarray(c["t_fall"], dtype=np.float64)
-                pool.success = np.asarray(c["success"], dtype=np.bool_)
-                return
-        except (ValueError, KeyError):
-            pass
+    c = read_record(cache, key, field="fingerprint")
+    if c is not None and {"t_fall", "success"} <= c.keys():
+        pool.t_fall = np.asarray(c["t_fall"], dtype=np.float64)
+        pool.success = np.asarray(c["success"], dtype=np.bool_)
+        return
     with progress_bar(pool.n, enabled=not args.json, desc="evaluate") as progress:
         ev = evaluate_controller(
             nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
@@ -405,9 +402,7 @@ def _evaluate_pool(
     if args.success != "com":
         pool.t_fall = np.minimum(ev.failure_time(args.success, horizon), ev.horizons[0])
     pool.success = ev.success[0]
-    write_npz(
-        cache, t_fall=pool.t_fall, success=ev.success[0], fingerprint=np.array(key),
-    )  # fmt: skip
+    write_record(cache, key, {"t_fall": pool.t_fall, "success": ev.success[0]}, field="fingerprint")
 
 
 # --------------------------------------------------------------------------- progress file
@@ -417,20 +412,22 @@ def _fingerprint(obj: Any) -> str:
     return hashlib.sha256(to_json(json_ready(obj), indent=None).encode()).hexdigest()
 
 
+def _progress_store(path: Path, key: str) -> ItemStore:
+    return ItemStore(path, key, FORMAT, key_field="fingerprint", items_field="results")
+
+
 def _load_progress(path: Path, key: str, fresh: bool) -> dict[int, StartResult]:
-    if fresh or not path.exists():
+    if fresh:
         return {}
     try:
-        saved = read_json(path)
-        if saved.get("format") != FORMAT:
-            raise ValueError("not a ceiling progress file")
-        if saved.get("fingerprint") != key:
-            raise CLIError(
-                "--out", path.parent,
-                "holds a run with other options (controller, seed, n, search settings or "
-                "starts); use another --out, or --fresh to discard it",
-            )  # fmt: skip
-        return {int(r["position"]): StartResult.from_dict(r) for r in saved["results"]}
+        items = _progress_store(path, key).load()
+        return {i: StartResult.from_dict(r) for i, r in items.items()}
+    except KeyMismatchError:
+        raise CLIError(
+            "--out", path.parent,
+            "holds a run with other options (controller, seed, n, search settings or "
+            "starts); use another --out, or --fresh to discard it",
+        ) from None  # fmt: skip
     except (ValueError, KeyError, TypeError) as exc:
         raise CLIError(
             "--out", path.parent, f"{path.name} is unreadable ({exc}); --fresh discards it"
@@ -438,14 +435,7 @@ def _load_progress(path: Path, key: str, fresh: bool) -> dict[int, StartResult]:
 
 
 def _save_progress(path: Path, key: str, results: dict[int, StartResult]) -> None:
-    write_json(
-        path,
-        {
-            "format": FORMAT,
-            "fingerprint": key,
-            "results": [results[i].to_dict() for i in sorted(results)],
-        },
-    )
+    _progress_store(path, key).save({i: results[i].to_dict() for i in results})
 
 
 # --------------------------------------------------------------------------- pictures
