@@ -288,6 +288,26 @@ def test_evaluation_file_round_trip(tmp_path: Path) -> None:
     assert back.summary(20.0) == ev.summary(20.0)
 
 
+def test_budgets_are_the_toml_files_under_configs() -> None:
+    """configs/reproduce/<name>.toml is the budget <name>; a file with a stray key is refused."""
+    from hopper.reproduce.budgets import Budget, config_path, load_budget
+
+    assert list(BUDGETS) == ["smoke", "default", "paper"]
+    for name, b in BUDGETS.items():
+        assert load_budget(config_path(f"configs/reproduce/{name}.toml")) == b
+        assert b.name == name and isinstance(b.horizons, tuple) and isinstance(b.eval_dt, float)
+        for file, _ in b.configs.values():
+            assert config_path(file).is_file()
+    assert BUDGETS["smoke"].n_eval == 50 and BUDGETS["default"].n_eval is None
+    assert BUDGETS["default"].configs["cma-es"] == (
+        "configs/cmaes.toml",
+        ("cmaes.max_simulations=4200", "eval.n=500", "eval.dt=5e-4"),
+    )
+    doc = BUDGETS["smoke"].to_dict()
+    with pytest.raises(ValueError, match="unknown keys"):
+        Budget.from_toml("x", {**doc, "configs": {}, "ppo_steps": 1})
+
+
 def test_default_budget_fits_whole_steps() -> None:
     """Every budget's horizons, strobes and control period are whole numbers of its steps."""
     from hopper.integrate import horizon_steps

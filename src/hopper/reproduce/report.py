@@ -12,52 +12,19 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import StartSet
+from hopper.analysis.pages import StartSet, _pct
 from hopper.analysis.ros import CRITERION_TEXT, json_ready
 from hopper.io import provenance, write_json, write_npz
 from hopper.reproduce.budgets import LABELS, LEARNED, PRESET, RAIBERT, TRAINED
 from hopper.reproduce.evaluations import load_evaluation
 from hopper.reproduce.steps import Context, Named
-from hopper.reproduce.training import ppo_settings
+from hopper.reproduce.training import ppo_settings, training_of
 
 __all__ = ["step_report"]
 
 
-def _pct(x: float) -> str:
-    return f"{100 * x:.2f}%"
-
-
 def _fmt_int(v: Any) -> str:
     return "–" if v is None else f"{int(v):,}"
-
-
-def _training_of(nc: Named, train_info: dict[str, Any]) -> dict[str, Any]:
-    """Simulations, simulated seconds and wall time of a controller's training (if known)."""
-    if nc.label == TRAINED:
-        return train_info
-    if nc.file is None:
-        return {"algorithm": "Raibert's equations (paper §5.1); no training"}
-    from hopper.weights import load_any_weights
-
-    _, _, meta = load_any_weights(nc.file)
-    tr = meta.get("training") or {}
-    method = tr.get("method")
-    if method is None and "config" in tr:
-        # A `hopper train` configuration; files written before population methods existed
-        # have no schedule.method, and ran the paper's recipe.
-        method = (tr["config"].get("schedule") or {}).get("method", "paper")
-    names = {
-        "paper": "paper §5 recipe",
-        "cma-es": "CMA-ES (diagonal) under the paper's schedule",
-        "ppo": "PPO (stable-baselines3)",
-    }
-    return {
-        "algorithm": tr.get("algorithm") or names.get(str(method), method) or "not recorded",
-        "simulations": tr.get("simulations"),
-        "simulated_seconds": tr.get("simulated_seconds"),
-        "wall_s": tr.get("wall_s", tr.get("wall_seconds")),
-        "seed": tr.get("seed"),
-    }
 
 
 def _commands(ctx: Context, start: dict[str, Any], subset: bool) -> dict[str, str]:
@@ -200,7 +167,7 @@ def _write_report(
         a = evals[nc.label].success[0][:m]
         k = int(np.count_nonzero(a != h.success[0]))
         flips[nc.label] = {"n": m, "flips": k, "fraction": k / m, "dt_half": h.dt}
-    trainings = {nc.label: _training_of(nc, train_info) for nc in named}
+    trainings = {nc.label: training_of(nc, train_info) for nc in named}
     from hopper.analysis.maps import load_map
 
     shown = load_map(out / "maps")

@@ -13,10 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from hopper.io import read_json
-from hopper.reproduce.budgets import ReproduceSettings, config_path
-from hopper.reproduce.steps import Context
+from hopper.reproduce.budgets import TRAINED, ReproduceSettings, config_path
+from hopper.reproduce.steps import Context, Named
 
-__all__ = ["network_train_config", "ppo_settings", "step_train"]
+__all__ = ["network_train_config", "ppo_settings", "step_train", "training_of"]
 
 
 def network_train_config(settings: ReproduceSettings) -> Any:
@@ -170,3 +170,32 @@ def _train_network(ctx: Context) -> dict[str, Any]:
         },
     )
     return info
+
+
+def training_of(nc: Named, train_info: dict[str, Any]) -> dict[str, Any]:
+    """Simulations, simulated seconds and wall time of a controller's training (if known)."""
+    if nc.label == TRAINED:
+        return train_info
+    if nc.file is None:
+        return {"algorithm": "Raibert's equations (paper §5.1); no training"}
+    from hopper.weights import load_any_weights
+
+    _, _, meta = load_any_weights(nc.file)
+    tr = meta.get("training") or {}
+    method = tr.get("method")
+    if method is None and "config" in tr:
+        # A `hopper train` configuration; files written before population methods existed
+        # have no schedule.method, and ran the paper's recipe.
+        method = (tr["config"].get("schedule") or {}).get("method", "paper")
+    names = {
+        "paper": "paper §5 recipe",
+        "cma-es": "CMA-ES (diagonal) under the paper's schedule",
+        "ppo": "PPO (stable-baselines3)",
+    }
+    return {
+        "algorithm": tr.get("algorithm") or names.get(str(method), method) or "not recorded",
+        "simulations": tr.get("simulations"),
+        "simulated_seconds": tr.get("simulated_seconds"),
+        "wall_s": tr.get("wall_s", tr.get("wall_seconds")),
+        "seed": tr.get("seed"),
+    }
