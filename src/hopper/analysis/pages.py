@@ -6,7 +6,9 @@ What ``hopper evaluate``, ``hopper report``, ``hopper reproduce`` and the traini
   (initial states with where they came from);
 * :func:`write_evaluation`: ``results.npz`` (per start), ``config.json`` and ``summary.json``;
 * the page model :class:`Block` with its Markdown and HTML writers, and the tables of
-  metric.md §3 (:func:`metric_rows`, :func:`criteria_rows`, :func:`paired_table`).
+  metric.md §3 (:func:`metric_rows`, :func:`criteria_rows`, :func:`paired_table`): the one
+  model of every report page (``hopper report``: :mod:`hopper.analysis.region_page`;
+  ``hopper reproduce``: :mod:`hopper.reproduce.report`; ``hopper train``: :mod:`hopper.train`).
 
 Data in, files out; nothing prints.
 """
