@@ -7,15 +7,15 @@ import pytest
 
 from hopper.controllers import NetworkSpec, RaibertController, controls
 from hopper.controllers.network import forward_numpy
-from hopper.controllers.pretrain import (
+from hopper.initial_conditions import sample_starts
+from hopper.params import ModelParams
+from hopper.pretrain import (
     PretrainSettings,
     imitation_data,
     initial_weights,
     mse_and_gradient,
     pretrain,
 )
-from hopper.initial_conditions import sample_starts
-from hopper.params import ModelParams
 from hopper.state import mirror
 
 SETTINGS = PretrainSettings(horizon=1.0, max_iter=150)

@@ -82,7 +82,6 @@ import numpy as np
 
 from hopper.config import METHOD_SECTIONS, TrainConfig
 from hopper.controllers import NetworkController, RaibertController
-from hopper.controllers.pretrain import PretrainSettings, initial_weights, pretrain
 from hopper.evalset import first_frozen_starts
 from hopper.evaluate import Backend, make_backend
 from hopper.initial_conditions import sample_starts
@@ -90,6 +89,7 @@ from hopper.integrate import simulate
 from hopper.io import provenance, read_json, read_npz, write_json, write_npz
 from hopper.objective import ObjectiveConfig, Task, rewards_to_losses
 from hopper.optim import Optimizer, load_state, make_optimizer, save_state
+from hopper.pretrain import PretrainSettings, initial_weights, pretrain
 
 __all__ = [
     "STAGE_KINDS",
