@@ -41,6 +41,7 @@ _KERNEL_SOURCES = (
     "controllers/raibert.py",
     "controllers/network.py",
     "controllers/mlp.py",
+    "controllers/ranges.py",
 )
 
 

@@ -42,6 +42,7 @@ import numpy as np
 
 from hopper.controllers import Controller, MlpController, NetworkController
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX, N_INPUTS
+from hopper.controllers.ranges import bounds, centre_half
 from hopper.io import atomic_path, provenance, write_json
 from hopper.params import ModelParams
 from hopper.state import PHI, STATE_NAMES, STATE_UNITS, THETA
@@ -163,8 +164,8 @@ def onnx_model(
         ],
         "inputs_scaled",
     )
-    lo = np.array([spec.u0_range[0], spec.u1_range[0]])
-    hi = np.array([spec.u0_range[1], spec.u1_range[1]])
+    # The two maps of hopper.controllers.ranges, as graph constants.
+    lo, hi = bounds(spec.u0_range, spec.u1_range)
     weights = controller.weights[row]
     one = const("one", 1.0)
 
@@ -192,8 +193,7 @@ def onnx_model(
         z = node("Gemm", [a, const(f"W{k}", W), const(f"b{k}", b)], "output_pre", transB=1)
         act = node("Clip", [z, const("minus_one", -1.0), one], "action")
         # c + h a with c = 0.5 (lo + hi), h = 0.5 (hi - lo): mlp_control's operations.
-        centre = 0.5 * (lo + hi)
-        half = 0.5 * (hi - lo)
+        centre, half = centre_half(spec.u0_range, spec.u1_range)
         scaled = node("Mul", [const("output_half_width", half[None, :]), act], "output_scaled")
         node("Add", [const("output_centre", centre[None, :]), scaled], OUTPUT_NAME)
 

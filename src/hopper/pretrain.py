@@ -32,6 +32,7 @@ import scipy.optimize
 
 from hopper.controllers import NetworkSpec, RaibertController, RaibertGains, controls
 from hopper.controllers.network import forward_numpy
+from hopper.controllers.ranges import controls_to_unit, unit_to_controls
 from hopper.integrate import simulate
 from hopper.params import ModelParams
 from hopper.state import N_STATE, mirror
@@ -148,9 +149,7 @@ def imitation_data(
     if settings.mirror:
         states = np.concatenate([states, mirror(states)])
     u = controls(raibert, states, model.to_array())
-    lo = np.array([spec.u0_range[0], spec.u1_range[0]])
-    hi = np.array([spec.u0_range[1], spec.u1_range[1]])
-    t = (u - lo) / (hi - lo)
+    t = controls_to_unit(u, spec.u0_range, spec.u1_range)
     clipped = float(np.mean((t < 0.0) | (t > 1.0)))
     targets = np.clip(t, 0.0, 1.0)
     info = {
@@ -249,10 +248,8 @@ def pretrain(
     )
     w = np.asarray(res.x, dtype=np.float64)
     mse_after, _ = mse_and_gradient(w, inputs, targets, spec)
-    lo = np.array([spec.u0_range[0], spec.u1_range[0]])
-    span = np.array([spec.u0_range[1], spec.u1_range[1]]) - lo
     # Physical-unit errors of the compiled-equivalent forward pass against the clipped targets.
-    err = forward_numpy(states, w, spec) - (lo + span * targets)
+    err = forward_numpy(states, w, spec) - unit_to_controls(targets, spec.u0_range, spec.u1_range)
     rmse = np.sqrt(np.mean(err * err, axis=0))
     report = PretrainReport(
         n_rollouts=info["n_rollouts"],

@@ -97,7 +97,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from hopper.analysis.stats import wilson_interval
-from hopper.controllers import Controller, HeldControls, NetworkSpec, controls
+from hopper.controllers import Controller, HeldControls, NetworkSpec, controls, ranges
 from hopper.integrate import (
     CAUSE_NONE,
     CRITERIA,
@@ -393,22 +393,19 @@ class CeilingSettings:
     def replace(self, **changes: Any) -> CeilingSettings:
         return dataclasses.replace(self, **changes)
 
-    def _centre_half(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.array([self.u0_range[0], self.u1_range[0]])
-        hi = np.array([self.u0_range[1], self.u1_range[1]])
-        return 0.5 * (lo + hi), 0.5 * (hi - lo)
-
 
 def actions_to_controls(actions: np.ndarray, settings: CeilingSettings) -> np.ndarray:
     """Controls ``(..., 2)`` [N m, m/s] of normalised actions ``(..., 2)``, clipped to [-1, 1]."""
-    c, h = settings._centre_half()
-    return c + h * np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+    a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+    return ranges.actions_to_controls(a, settings.u0_range, settings.u1_range)
 
 
 def controls_to_actions(u: np.ndarray, settings: CeilingSettings) -> np.ndarray:
     """Normalised actions of controls ``(..., 2)``, clipped to [-1, 1] (the ranges' limits)."""
-    c, h = settings._centre_half()
-    return np.clip((np.asarray(u, dtype=np.float64) - c) / h, -1.0, 1.0)
+    a = ranges.controls_to_actions(
+        np.asarray(u, dtype=np.float64), settings.u0_range, settings.u1_range
+    )
+    return np.clip(a, -1.0, 1.0)
 
 
 # --------------------------------------------------------------------------- rollouts
@@ -744,7 +741,7 @@ def warm_start_actions(
     assert res.trajectory is not None and res.times is not None
     states = res.trajectory
     finite = np.all(np.isfinite(states), axis=1)
-    c, _ = settings._centre_half()
+    c, _ = ranges.centre_half(settings.u0_range, settings.u1_range)
     u = np.tile(c, (states.shape[0], 1))
     if finite.any():
         u[finite] = controls(controller, states[finite], model.to_array())

@@ -32,6 +32,7 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.controllers.network import N_INPUTS, N_NETSPEC, N_OUTPUTS, NS_HI, NS_LO, NetworkSpec
+from hopper.controllers.ranges import action_to_control, actions_to_controls
 from hopper.state import PHI, THETA, wrap_angle
 
 #: Index in the packed specification of the number of hidden layers (then the sizes).
@@ -174,9 +175,9 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
 
 def mlp_forward_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) -> np.ndarray:
     """Reference (NumPy) controls ``(..., 2)`` [N m, m/s] (the held value at a sample)."""
-    lo = np.array([spec.u0_range[0], spec.u1_range[0]])
-    hi = np.array([spec.u0_range[1], spec.u1_range[1]])
-    return 0.5 * (lo + hi) + 0.5 * (hi - lo) * mlp_actions_numpy(states, weights, spec)
+    return actions_to_controls(
+        mlp_actions_numpy(states, weights, spec), spec.u0_range, spec.u1_range
+    )
 
 
 @njit(cache=True)
@@ -221,10 +222,9 @@ def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float
 def mlp_control(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
     """Controls ``(u0 [N m], u1 [m/s])`` of one state: ``c + h * a`` per actuator."""
     a0, a1 = mlp_action(x, w, netspec)
-    lo0 = netspec[NS_LO]
-    lo1 = netspec[NS_LO + 1]
-    hi0 = netspec[NS_HI]
-    hi1 = netspec[NS_HI + 1]
-    # Same operations as HopperEnvConfig's centre/half-width mapping, so a policy run here and
-    # in the environment sees bit-identical controls.
-    return 0.5 * (lo0 + hi0) + 0.5 * (hi0 - lo0) * a0, 0.5 * (lo1 + hi1) + 0.5 * (hi1 - lo1) * a1
+    # The map of hopper.controllers.ranges, which HopperEnvConfig's actions share, so a policy
+    # run here and in the environment sees bit-identical controls.
+    return (
+        action_to_control(netspec[NS_LO], netspec[NS_HI], a0),
+        action_to_control(netspec[NS_LO + 1], netspec[NS_HI + 1], a1),
+    )

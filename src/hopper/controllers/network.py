@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from hopper._jit import njit
+from hopper.controllers.ranges import bounds, unit_to_control, unit_to_controls
 from hopper.state import PHI, THETA, wrap_angle
 
 N_INPUTS = 9
@@ -89,10 +90,9 @@ class NetworkSpec:
         a = np.zeros(N_NETSPEC)
         a[NS_SHIFT : NS_SHIFT + N_INPUTS] = self.input_shift
         a[NS_SCALE : NS_SCALE + N_INPUTS] = self.input_scale
-        a[NS_LO] = self.u0_range[0]
-        a[NS_LO + 1] = self.u1_range[0]
-        a[NS_HI] = self.u0_range[1]
-        a[NS_HI + 1] = self.u1_range[1]
+        a[NS_LO : NS_LO + N_OUTPUTS], a[NS_HI : NS_HI + N_OUTPUTS] = bounds(
+            self.u0_range, self.u1_range
+        )
         return a
 
     def to_dict(self) -> dict[str, Any]:
@@ -194,10 +194,8 @@ def network_control(
         h = _sigmoid(a)
         z0 += w[iw2 + j] * h
         z1 += w[iw2 + H + j] * h
-    lo0 = netspec[NS_LO]
-    lo1 = netspec[NS_LO + 1]
-    u0 = lo0 + (netspec[NS_HI] - lo0) * _sigmoid(z0)
-    u1 = lo1 + (netspec[NS_HI + 1] - lo1) * _sigmoid(z1)
+    u0 = unit_to_control(netspec[NS_LO], netspec[NS_HI], _sigmoid(z0))
+    u1 = unit_to_control(netspec[NS_LO + 1], netspec[NS_HI + 1], _sigmoid(z1))
     return u0, u1
 
 
@@ -211,6 +209,4 @@ def forward_numpy(states: np.ndarray, weights: np.ndarray, spec: NetworkSpec) ->
     s = spec.scale_inputs(states)
     hidden = 1.0 / (1.0 + np.exp(-(s @ v["W1"].T + v["b1"])))
     out = 1.0 / (1.0 + np.exp(-(hidden @ v["W2"].T + v["b2"])))
-    lo = np.array([spec.u0_range[0], spec.u1_range[0]])
-    hi = np.array([spec.u0_range[1], spec.u1_range[1]])
-    return lo + (hi - lo) * out
+    return unit_to_controls(out, spec.u0_range, spec.u1_range)

@@ -64,6 +64,7 @@ from gymnasium import spaces
 
 from hopper.controllers import HeldControls, NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
+from hopper.controllers.ranges import centre_half
 from hopper.gym.randomize import EpisodeWorld, Randomization
 from hopper.initial_conditions import drop_states, sample_angles
 from hopper.integrate import (
@@ -241,9 +242,7 @@ class HopperEnvConfig:
         return horizon_steps(self.horizon, self.control_dt)
 
     def _centre_half(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.array([self.u0_range[0], self.u1_range[0]])
-        hi = np.array([self.u0_range[1], self.u1_range[1]])
-        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+        return centre_half(self.u0_range, self.u1_range)
 
     def controls_from_action(self, action: np.ndarray) -> np.ndarray:
         """Controls ``(..., 2)`` [N m, m/s] of actions ``(..., 2)`` in ``[-1, 1]`` (clipped)."""

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from hopper.controllers import MlpController, RaibertController, controls
+from hopper.controllers.ranges import controls_to_actions
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import horizon_steps, simulate
 from hopper.params import ModelParams
@@ -62,9 +63,7 @@ def raibert_demonstrations(
     alive &= np.all(np.isfinite(res.trajectory), axis=2)
     states = res.trajectory[alive]
     u = controls(raibert, states, model.to_array())
-    lo = np.array([u_ranges[0][0], u_ranges[1][0]])
-    hi = np.array([u_ranges[0][1], u_ranges[1][1]])
-    actions = np.clip((u - 0.5 * (lo + hi)) / (0.5 * (hi - lo)), -1.0, 1.0)
+    actions = np.clip(controls_to_actions(u, *u_ranges), -1.0, 1.0)
     return states, actions
 
 
