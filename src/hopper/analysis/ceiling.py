@@ -107,7 +107,7 @@ from hopper.integrate import (
     record_every_for,
     simulate,
 )
-from hopper.optim.cmaes import CMAES, CMAESSettings
+from hopper.optim.restart import RestartCMAES, RestartCMAESSettings
 from hopper.params import P_M, ModelParams, P_m, P_r1, P_r2
 from hopper.state import (
     N_STATE,
@@ -910,19 +910,19 @@ class _Search:
         self.s = settings
         # The controller after the handover (``upright``), else None: it plays no part.
         self.controller = controller if settings.upright else None
-        self.rng = np.random.default_rng(seed)
-        self.opt: CMAES | None = None
         n = settings.dimension
-        first = [np.zeros(n)] + ([warm.reshape(n)] if warm is not None else [])
-        self._initial = np.stack(first)
+        self.opt = RestartCMAES(
+            np.zeros(n),
+            rng=np.random.default_rng(seed),
+            settings=RestartCMAESSettings(
+                sigma0=settings.sigma0, popsize=settings.popsize, diagonal=settings.diagonal
+            ),
+            candidates=None if warm is None else warm.reshape(1, n),
+        )
         self.has_warm = warm is not None
         self.evaluations = 0
         self.confirmations = 0
-        self.generations = 0
-        self.restarts = 0
         self.wall_time = 0.0
-        self.best_loss = math.inf
-        self.best_x = np.zeros(n)
         self.t_fall_search = 0.0
         self.zero_t_fall = math.nan
         self.warm_t_fall = math.nan
@@ -930,15 +930,24 @@ class _Search:
         self.found: tuple[np.ndarray, ScheduleOutcome, int] | None = None
         self.done = False
 
-    def _cma_settings(self) -> CMAESSettings:
-        return CMAESSettings(sigma0=self.s.sigma0, popsize=self.s.popsize, diagonal=self.s.diagonal)
-
     def ask(self) -> np.ndarray:
-        return self._initial if self.opt is None else self.opt.ask()
+        return self.opt.ask()
 
     @property
     def cost(self) -> float:
         return self.evaluations + self.confirmations * self.s.confirm_cost
+
+    @property
+    def best_x(self) -> np.ndarray:
+        return self.opt.best[0]
+
+    @property
+    def generations(self) -> int:
+        return self.opt.generations
+
+    @property
+    def restarts(self) -> int:
+        return self.opt.restarts
 
     def tell(self, X: np.ndarray, out_s: ScheduleOutcome, out_c: ScheduleOutcome) -> None:
         """Score a batch: ``out_s`` at ``dt_search``; ``out_c`` at ``dt_confirm`` for the rows
@@ -953,30 +962,20 @@ class _Search:
         loss = -0.5 * (score_s + score_c) + s.penalty * np.sum(excess * excess, axis=1)
         self.t_fall_search = max(self.t_fall_search, float(out_s.t_fall.max()))
         self.saved_search |= bool(surv.any())
-        j = int(np.argmin(loss))
-        if loss[j] < self.best_loss:
-            self.best_loss = float(loss[j])
-            self.best_x = X[j].copy()
-        confirmed = np.flatnonzero(surv & out_c.success)
-        if self.opt is None:
+        if self.opt.n_batches == 0:
+            # The first batch is the starting candidates: zeros, then the warm start.
             self.zero_t_fall = float(out_s.t_fall[0])
             if self.has_warm:
                 self.warm_t_fall = float(out_s.t_fall[1])
+        confirmed = np.flatnonzero(surv & out_c.success)
         if confirmed.size:
             # An existence proof needs one schedule: the best-scoring confirmed one.
             i = int(confirmed[np.argmin(loss[confirmed])])
             self.found = (X[i].copy(), out_c, i)
             self.done = True
             return
-        if self.opt is None:
-            self.opt = CMAES(self.best_x, rng=self.rng, settings=self._cma_settings())
-        else:
-            self.opt.tell(X, loss)
-            self.generations += 1
-            if self.opt.stop() and self.cost < s.max_evaluations:
-                # A plateau or a converged step size: search again around the best schedule.
-                self.opt = CMAES(self.best_x, rng=self.rng, settings=self._cma_settings())
-                self.restarts += 1
+        # CMA-ES from the best schedule, restarted there when it stops (hopper.optim.restart).
+        self.opt.tell(X, loss)
         if self.cost >= s.max_evaluations:
             self.done = True
 

@@ -8,7 +8,9 @@ reward). See :mod:`hopper.optim.base` for the contract.
 * :class:`NelderMead` (``"nelder-mead"``): the downhill simplex of §5, batched;
 * :class:`CMAES` (``"cma-es"``): CMA-ES through pycma, separable (diagonal) by default;
 * :class:`OpenAIES` (``"openai-es"``): the evolution strategy of Salimans et al. 2017;
-* :class:`ARS` (``"ars"``): Augmented Random Search V1-t of Mania et al. 2018.
+* :class:`ARS` (``"ars"``): Augmented Random Search V1-t of Mania et al. 2018;
+* :class:`RestartCMAES` (``"restart-cma-es"``): CMA-ES restarted at the best point whenever it
+  stops, after a first batch of given starting candidates (the ceiling study's search).
 
 Example
 -------
@@ -29,9 +31,12 @@ from hopper.optim.base import Optimizer, Settings, load_state, run, save_state
 from hopper.optim.cmaes import CMAES, CMAESSettings
 from hopper.optim.es import AntitheticSearch, OpenAIES, OpenAIESSettings, centered_ranks
 from hopper.optim.line_search import LineSearch, LineSearchSettings, filter_line, select_on_line
+from hopper.optim.restart import RestartCMAES, RestartCMAESSettings
 from hopper.optim.simplex import Coefficients, NelderMead, SimplexSettings, coefficients
 
-#: Every optimiser by name; ``make_optimizer`` and the contract tests go through it.
+#: Every training optimiser by name; ``make_optimizer`` and the contract tests go through it.
+#: :class:`RestartCMAES` is a driver over CMA-ES for searches with a budget (it never stops on
+#: its own) and is built directly.
 OPTIMIZERS: dict[str, type[Optimizer]] = {
     cls.name: cls for cls in (LineSearch, NelderMead, CMAES, OpenAIES, ARS)
 }
@@ -74,6 +79,8 @@ __all__ = [
     "OpenAIES",
     "OpenAIESSettings",
     "Optimizer",
+    "RestartCMAES",
+    "RestartCMAESSettings",
     "Settings",
     "SimplexSettings",
     "centered_ranks",
