@@ -16,7 +16,6 @@ import pytest
 from hopper.analysis.ceiling import (
     CeilingSettings,
     StartResult,
-    _violation,
     actions_to_controls,
     controls_to_actions,
     replay,
@@ -27,6 +26,7 @@ from hopper.analysis.ceiling import (
     summarise,
     warm_start_actions,
 )
+from hopper.analysis.ceiling_rollout import _violation
 from hopper.cli import main
 from hopper.controllers import HeldControls, RaibertController, ZeroController
 from hopper.initial_conditions import drop_states
