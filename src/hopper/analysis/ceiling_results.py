@@ -19,8 +19,9 @@ import numpy as np
 
 from hopper.analysis.ceiling_settings import CeilingSettings
 from hopper.analysis.stats import wilson_interval
+from hopper.integrate import CAUSE_NAMES
 
-__all__ = ["StartResult", "select_failures", "summarise"]
+__all__ = ["StartResult", "result_arrays", "select_failures", "start_records", "summarise"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -253,3 +254,57 @@ def summarise(
             "ceiling_ros_ci_high": (pool_successes + hi * failures) / pool_size,
         }
     return out
+
+
+def result_arrays(results: list[StartResult]) -> dict[str, np.ndarray]:
+    """The fields of ``n`` results as arrays, in the order of ``ceiling.npz``.
+
+    Every field but ``position`` (the row itself): ``(n,)`` (``cause`` int8, ``seeds`` int64,
+    the flags bool), ``end_com`` and ``end_com_velocity`` ``(n, 2)``, ``controls``
+    ``(n, n_knots, 2)`` [N m, m/s].
+    """
+    rs = results
+    return {
+        "saved": np.array([r.saved for r in rs]),
+        "saved_search": np.array([r.saved_search for r in rs]),
+        "t_fall": np.array([r.t_fall for r in rs]),
+        "t_fall_search": np.array([r.t_fall_search for r in rs]),
+        "shaped": np.array([r.shaped for r in rs]),
+        "min_body_height": np.array([r.min_body_height for r in rs]),
+        "cause": np.array([r.cause for r in rs], dtype=np.int8),
+        "end_body_angle": np.array([r.end_body_angle for r in rs]),
+        "end_body_rate": np.array([r.end_body_rate for r in rs]),
+        "end_com": np.array([r.end_com for r in rs]),
+        "end_com_velocity": np.array([r.end_com_velocity for r in rs]),
+        "zero_t_fall": np.array([r.zero_t_fall for r in rs]),
+        "warm_t_fall": np.array([r.warm_t_fall for r in rs]),
+        "evaluations": np.array([r.evaluations for r in rs]),
+        "confirmations": np.array([r.confirmations for r in rs]),
+        "generations": np.array([r.generations for r in rs]),
+        "restarts": np.array([r.restarts for r in rs]),
+        "seeds": np.array([r.seed for r in rs], dtype=np.int64),
+        "wall_time": np.array([r.wall_time for r in rs]),
+        "controls": np.stack([r.controls for r in rs]),
+    }
+
+
+def start_records(
+    results: list[StartResult],
+    index: np.ndarray,
+    body_angle: np.ndarray,
+    hip_angle: np.ndarray,
+    controller_t_fall: np.ndarray,
+) -> list[dict[str, Any]]:
+    """One JSON-able record per result: its start (pool ``index``, angles [rad], the
+    controller's time to fall [s]), the name of its fall cause, and its fields."""
+    return [
+        {
+            "index": int(index[r.position]),
+            "body_angle": float(body_angle[r.position]),
+            "hip_angle": float(hip_angle[r.position]),
+            "controller_t_fall": float(controller_t_fall[r.position]),
+            "cause_name": CAUSE_NAMES[r.cause],
+            **r.to_dict(),
+        }
+        for r in results
+    ]

@@ -37,11 +37,13 @@ import numpy as np
 from hopper.analysis.ceiling import (
     CeilingSettings,
     StartResult,
-    replay,
     search_ceiling,
     select_failures,
     summarise,
 )
+from hopper.analysis.ceiling_pool import StartPool as _Pool
+from hopper.analysis.ceiling_pool import frozen_pool, pool_from_evaluation
+from hopper.analysis.ceiling_results import result_arrays, start_records
 from hopper.analysis.ros import evaluate_controller, json_ready, states_sha256
 from hopper.commands.common import (
     CLIError,
@@ -56,10 +58,8 @@ from hopper.commands.common import (
     world_from_args,
 )
 from hopper.commands.evaluate import NamedController, named_controller, progress_bar
-from hopper.controllers import Controller
 from hopper.evalset import EVAL_SET_SIZE, load_eval_set
-from hopper.initial_conditions import drop_states
-from hopper.integrate import CAUSE_NAMES, SuccessParams
+from hopper.integrate import SuccessParams
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
@@ -243,45 +243,6 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
 # --------------------------------------------------------------------------- the pool
 
 
-class _Pool:
-    """The starts the failures are drawn from, and the controller's outcomes on them."""
-
-    def __init__(
-        self,
-        body_angle: np.ndarray,
-        hip_angle: np.ndarray,
-        states: np.ndarray,
-        source: dict[str, Any],
-    ) -> None:
-        self.body_angle = body_angle
-        self.hip_angle = hip_angle
-        self.states = states
-        self.source = source
-        self.t_fall = np.zeros(0)
-        self.success = np.zeros(0, dtype=np.bool_)
-
-    @property
-    def n(self) -> int:
-        return int(self.states.shape[0])
-
-
-def _criterion_t_fall(
-    criterion: str,
-    t_fall: np.ndarray,
-    fell: np.ndarray,
-    t_clear: np.ndarray,
-    t_upright: np.ndarray,
-    horizon: float,
-) -> np.ndarray:
-    """(n,) first violation [s] of a criterion other than ``com`` on ``[0, T]``, capped at T.
-
-    ``t_upright`` (n,) is the first upright violation in T's last second (metric.md §2).
-    """
-    clear = np.minimum(t_clear, np.where(fell, t_fall, np.inf))
-    t = clear if criterion == "clear" else np.where(clear <= horizon, clear, t_upright)
-    return np.minimum(t, horizon)
-
-
 def _from_evaluation(
     directory: str,
     nc: NamedController,
@@ -290,66 +251,14 @@ def _from_evaluation(
     criterion: str,
     world: World = FLAT,
 ) -> _Pool:
-    d = Path(directory)
     try:
-        arrays = read_npz(d / "results.npz")
-        config = read_json(d / "config.json")
-    except ValueError as exc:
-        raise CLIError(
-            "--evaluation", directory, f"needs hopper evaluate --out files: {exc}"
-        ) from None
-    try:
-        first = config["controllers"][0]
-        label = first.get("label")
-        dt = float(config["dt"])
-        horizons = [float(h) for h in arrays["horizons"]]
-        phi = np.asarray(arrays["body_angle"], dtype=np.float64)
-        alpha = np.asarray(arrays["hip_angle"], dtype=np.float64)
-        success = np.asarray(arrays["success"], dtype=np.bool_)
-        t_fall = np.asarray(arrays["t_fall"], dtype=np.float64)
-    except (KeyError, TypeError, IndexError, ValueError) as exc:
-        raise CLIError("--evaluation", directory, f"not a hopper evaluate output ({exc})") from None
-    if label != nc.label or first.get("weights_sha256") != nc.weights_sha256:
-        raise CLIError(
-            "--evaluation", directory,
-            f"evaluates controller {label!r}, not --controller {nc.label!r}",
+        return pool_from_evaluation(
+            directory, label=nc.label, weights_sha256=nc.weights_sha256, model=model,
+            horizon=horizon, criterion=criterion, world=world, reference_dt=EVALUATION_DT,
+            warn=lambda text: warn(f"--evaluation {text}"),
         )  # fmt: skip
-    if json_ready(config.get("model")) != json_ready(model.to_dict()):
-        raise CLIError(
-            "--evaluation", directory, "was evaluated on another plant than --preset/--param"
-        )
-    # Evaluations written before the world was recorded were all on flat ground.
-    if json_ready(config.get("world") or FLAT.to_dict()) != json_ready(world.to_dict()):
-        raise CLIError(
-            "--evaluation", directory, "was evaluated in another world than --terrain/--push"
-        )
-    rows = [i for i, h in enumerate(horizons) if math.isclose(h, horizon)]
-    if not rows:
-        raise CLIError(
-            "--evaluation", directory, f"has horizons {horizons}; T = {horizon:g} s is needed"
-        )
-    if not math.isclose(dt, EVALUATION_DT):
-        warn(f"--evaluation {directory} was simulated at dt {dt:g} s, not {EVALUATION_DT:g} s")
-    states = drop_states(phi, alpha, model)
-    pool = _Pool(phi, alpha, states, {"evaluation": str(d), **config.get("starts", {})})
-    pool.success = success[rows[0]]
-    pool.t_fall = t_fall
-    own = config.get("success_criterion", "com")
-    if criterion != "com" or own != "com":
-        try:
-            pool.success = np.asarray(arrays[f"success_{criterion}"], dtype=np.bool_)[rows[0]]
-            if criterion != "com":
-                pool.t_fall = _criterion_t_fall(
-                    criterion, t_fall, np.asarray(arrays["fell"], dtype=np.bool_),
-                    np.asarray(arrays["t_clear"], dtype=np.float64),
-                    np.asarray(arrays["t_upright"], dtype=np.float64)[rows[0]], horizon,
-                )  # fmt: skip
-        except KeyError:
-            raise CLIError(
-                "--evaluation", directory, f"does not record the criterion --success {criterion}"
-            ) from None
-    pool.source["evaluation_dt"] = dt
-    return pool
+    except ValueError as exc:
+        raise CLIError("--evaluation", directory, str(exc)) from None
 
 
 def _frozen_pool(size: int | None, model: ModelParams) -> _Pool:
@@ -360,8 +269,7 @@ def _frozen_pool(size: int | None, model: ModelParams) -> _Pool:
     n = es.n if size is None else size
     if not 1 <= n <= es.n:
         raise CLIError("--pool", size, f"must lie in [1, {es.n}]")
-    source = {**es.describe(), "pool": n, "pool_rule": "the first N starts of the set"}
-    return _Pool(es.body_angle[:n], es.hip_angle[:n], es.states[:n], source)
+    return frozen_pool(es, n)
 
 
 def _evaluate_pool(
@@ -446,140 +354,6 @@ def _save_progress(path: Path, key: str, results: dict[int, StartResult]) -> Non
             "results": [results[i].to_dict() for i in sorted(results)],
         },
     )
-
-
-# --------------------------------------------------------------------------- pictures
-
-
-def plot_ceiling(
-    pool_body: np.ndarray,
-    pool_hip: np.ndarray,
-    pool_success: np.ndarray,
-    body: np.ndarray,
-    hip: np.ndarray,
-    saved: np.ndarray,
-    saved_search: np.ndarray,
-    body_clear: np.ndarray,
-    *,
-    label: str,
-    horizon: float,
-    dt_search: float,
-    dt_confirm: float,
-    criterion: str = "com",
-    open_loop: float | None = None,
-) -> Any:
-    """The studied failures on the (φ, φ − θ) plane of the Figure-3 map; returns the figure.
-
-    Axes as :mod:`hopper.viz.maps` (radians, φ horizontal); the controller's own successes in
-    the pool (under ``criterion``, metric.md §2) are the light gray background.  Saved starts
-    are filled when the saving schedule also keeps the body clear of the ground, hollow when
-    it does not.  ``open_loop`` [s]: the prefix before the controller takes over (``upright``).
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from hopper.initial_conditions import BODY_ANGLE_RANGE, HIP_ANGLE_RANGE
-
-    fig = Figure(figsize=(9.0, 4.8), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    ok = pool_success
-    ax.scatter(
-        pool_body[ok], pool_hip[ok], s=2, color="0.78", linewidths=0,
-        label=f"{label} balances ({ok.mean():.1%} of {ok.size} starts)",
-    )  # fmt: skip
-    only_search = saved_search & ~saved
-    lost = ~saved_search
-    groups = (
-        (saved & body_clear, "o", "tab:blue", "tab:blue", "saved, body clear"),
-        (saved & ~body_clear, "o", "none", "tab:blue", "saved, body touches the ground"),
-        (only_search, "s", "tab:orange", "tab:orange", f"saved at dt {dt_search:g} s only"),
-        (lost, "x", "tab:red", "tab:red", "nothing found"),
-    )
-    for mask, marker, face, edge, text in groups:
-        # A line marker ("x") has no face: it takes one colour.
-        colours: dict[str, Any] = (
-            {"color": edge} if marker == "x" else {"facecolors": face, "edgecolors": edge}
-        )
-        ax.scatter(
-            body[mask], hip[mask], s=18, marker=marker, linewidths=1.0,
-            label=f"{text} ({int(mask.sum())})", **colours,
-        )  # fmt: skip
-    ax.set_xlim(BODY_ANGLE_RANGE)
-    ax.set_ylim(HIP_ANGLE_RANGE)
-    ax.set_aspect("equal")
-    ticks = np.arange(-4, 5) * math.pi / 4
-    names = ["−π", "−3π/4", "−π/2", "−π/4", "0", "π/4", "π/2", "3π/4", "π"]
-    ax.set_xticks(ticks, names)
-    ax.set_yticks([-1.0, -0.5, 0.0, 0.5, 1.0])
-    ax.set_xlabel("φ [rad]")
-    ax.set_ylabel("φ − θ [rad]")
-    if criterion == "upright":
-        question = (
-            f"does {open_loop or 0:g} s of open loop, then {label}, keep it clear and end upright"
-        )
-    elif criterion == "clear":
-        question = "does an open-loop schedule keep the COM, hip and body clear"
-    else:
-        question = "does an open-loop schedule keep the COM up"
-    ax.set_title(
-        f"{saved.size} failures of {label} at T = {horizon:g} s under success '{criterion}':\n"
-        f"{question} (at dt {dt_confirm:g} s)?",
-        fontsize="medium",
-    )
-    ax.legend(
-        loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False, fontsize="small"
-    )
-    return fig
-
-
-def _strobe(
-    results: list[StartResult],
-    x0: np.ndarray,
-    controller_t: np.ndarray,
-    body: np.ndarray,
-    hip: np.ndarray,
-    settings: CeilingSettings,
-    model: ModelParams,
-    path: Path,
-    label: str,
-    controller: Controller | None = None,
-    world: World | None = None,
-) -> Path | None:
-    """Replay one saved start as a strobe (Figure 2): the one the controller lost soonest
-    among those saved with the body clear of the ground (any saved one if none is)."""
-    saved = [i for i, r in enumerate(results) if r.saved]
-    if not saved:
-        return None
-    from hopper.viz.strobe import plot_strobe, save_figure
-
-    clear = [i for i in saved if results[i].min_body_height > 0.0]
-    i = min(clear or saved, key=lambda j: (controller_t[j], j))
-    out = replay(
-        x0[i], results[i].controls, settings=settings, model=model, controller=controller,
-        world=world,
-    )  # fmt: skip
-    assert out.trajectory is not None and out.times is not None
-    r = results[i]
-    crit = settings.success_criterion
-    kept = {
-        "com": "COM up",
-        "clear": "COM, hip and body clear",
-        "upright": f"clear and upright over the last {SuccessParams().window:g} s",
-    }[crit]
-    what = (
-        f"{settings.open_loop:g} s of open loop, then {label},"
-        if settings.upright
-        else "open-loop schedule"
-    )
-    title = (
-        f"{what} from φ = {body[i]:.2f} rad, φ − θ = {hip[i]:.2f} rad "
-        f"({label} failed '{crit}' at {controller_t[i]:.2f} s):\n{kept} for "
-        f"{settings.horizon:g} s; at T ẋ_com = {r.end_com_velocity[0]:+.1f} m/s, "
-        f"φ = {r.end_body_angle:+.2f} rad"
-    )
-    fig = plot_strobe(out.times, out.trajectory[0], model, interval=0.25, title=title)
-    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------- command
@@ -685,17 +459,7 @@ def _study(
     summary["wall_time_s"]["this_run"] = wall
     summary["resumed_starts"] = len(done)
     body, hip = pool.body_angle[index], pool.hip_angle[index]
-    starts = [
-        {
-            "index": int(index[r.position]),
-            "body_angle": float(body[r.position]),
-            "hip_angle": float(hip[r.position]),
-            "controller_t_fall": float(controller_t[r.position]),
-            "cause_name": CAUSE_NAMES[r.cause],
-            **r.to_dict(),
-        }
-        for r in found
-    ]
+    starts = start_records(found, index, body, hip, controller_t)
     config["threads"] = args.threads
     config["concurrent"] = args.concurrent
     config["provenance"] = provenance()
@@ -707,48 +471,31 @@ def _study(
         body_angle=body,
         hip_angle=hip,
         controller_t_fall=controller_t,
-        saved=np.array([r.saved for r in found]),
-        saved_search=np.array([r.saved_search for r in found]),
-        t_fall=np.array([r.t_fall for r in found]),
-        t_fall_search=np.array([r.t_fall_search for r in found]),
-        shaped=np.array([r.shaped for r in found]),
-        min_body_height=np.array([r.min_body_height for r in found]),
-        cause=np.array([r.cause for r in found], dtype=np.int8),
-        end_body_angle=np.array([r.end_body_angle for r in found]),
-        end_body_rate=np.array([r.end_body_rate for r in found]),
-        end_com=np.array([r.end_com for r in found]),
-        end_com_velocity=np.array([r.end_com_velocity for r in found]),
-        zero_t_fall=np.array([r.zero_t_fall for r in found]),
-        warm_t_fall=np.array([r.warm_t_fall for r in found]),
-        evaluations=np.array([r.evaluations for r in found]),
-        confirmations=np.array([r.confirmations for r in found]),
-        generations=np.array([r.generations for r in found]),
-        restarts=np.array([r.restarts for r in found]),
-        seeds=np.array([r.seed for r in found], dtype=np.int64),
-        wall_time=np.array([r.wall_time for r in found]),
-        controls=np.stack([r.controls for r in found]),
+        **result_arrays(found),
         knot_times=settings.knot_times(),
         config=np.array(to_json(config, indent=None)),
     )
     js = write_json(out / JSON_FILE, document)
 
+    from hopper.viz.ceiling import plot_ceiling, plot_ceiling_strobe
     from hopper.viz.maps import save_figure
 
+    saved = np.array([r.saved for r in found])
     fig = plot_ceiling(
-        pool.body_angle, pool.hip_angle, pool.success, body, hip,
-        np.array([r.saved for r in found]), np.array([r.saved_search for r in found]),
+        pool.body_angle, pool.hip_angle, pool.success, body, hip, saved,
+        np.array([r.saved_search for r in found]),
         np.array([r.min_body_height > 0.0 for r in found]), label=nc.label,
         horizon=settings.horizon, dt_search=settings.dt_search, dt_confirm=settings.dt_confirm,
         criterion=settings.success_criterion,
         open_loop=settings.open_loop if settings.upright else None,
     )  # fmt: skip
     pictures = [save_figure(fig, out / PNG_FILE)]
-    strobe = _strobe(
-        found, x0, controller_t, body, hip, settings, model, out / STROBE_FILE, nc.label,
-        nc.controller, None if world.nominal else world,
+    strobe = plot_ceiling_strobe(
+        found, x0, controller_t, body, hip, settings, model, nc.label, nc.controller,
+        None if world.nominal else world,
     )  # fmt: skip
     if strobe is not None:
-        pictures.append(strobe)
+        pictures.append(save_figure(strobe, out / STROBE_FILE))
 
     if args.json:
         print(

@@ -1,0 +1,154 @@
+"""The pool of starts the ceiling study draws a controller's failures from (metric.md §1-§2).
+
+A pool is a set of drops (body angle, hip angle, states) with the controller's outcome on each
+at the study's horizon under its criterion: either the first starts of the frozen evaluation
+set (:func:`frozen_pool`, the outcomes computed by the caller) or the results of a
+``hopper evaluate --out`` directory (:func:`pool_from_evaluation`, the outcomes read back).
+
+Errors are ``ValueError`` whose message says what is wrong with the evaluation directory (the
+command line prefixes the option).  Nothing here prints or writes files.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper.analysis.ros import json_ready
+from hopper.evalset import EvalSet
+from hopper.initial_conditions import drop_states
+from hopper.io import read_json, read_npz
+from hopper.params import ModelParams
+from hopper.world import FLAT, World
+
+__all__ = ["StartPool", "criterion_t_fall", "frozen_pool", "pool_from_evaluation"]
+
+
+class StartPool:
+    """The starts the failures are drawn from, and the controller's outcomes on them.
+
+    Attributes
+    ----------
+    body_angle, hip_angle : (N,) drop angles φ and φ − θ [rad] (the Figure-3 plane).
+    states : (N, 12) the drops.
+    source : JSON-ready description of where the starts came from (written in the config).
+    t_fall : (N,) the controller's first violation of the criterion [s], capped at T.
+    success : (N,) bool, the controller met the criterion at T.
+
+    Not frozen: the outcomes are filled in after the starts (evaluated or read from a cache).
+    """
+
+    def __init__(
+        self,
+        body_angle: np.ndarray,
+        hip_angle: np.ndarray,
+        states: np.ndarray,
+        source: dict[str, Any],
+    ) -> None:
+        self.body_angle = body_angle
+        self.hip_angle = hip_angle
+        self.states = states
+        self.source = source
+        self.t_fall = np.zeros(0)
+        self.success = np.zeros(0, dtype=np.bool_)
+
+    @property
+    def n(self) -> int:
+        """Number of starts ``N``."""
+        return int(self.states.shape[0])
+
+
+def criterion_t_fall(
+    criterion: str,
+    t_fall: np.ndarray,
+    fell: np.ndarray,
+    t_clear: np.ndarray,
+    t_upright: np.ndarray,
+    horizon: float,
+) -> np.ndarray:
+    """(n,) first violation [s] of a criterion other than ``com`` on ``[0, T]``, capped at T.
+
+    ``t_upright`` (n,) is the first upright violation in T's last second (metric.md §2).
+    """
+    clear = np.minimum(t_clear, np.where(fell, t_fall, np.inf))
+    t = clear if criterion == "clear" else np.where(clear <= horizon, clear, t_upright)
+    return np.minimum(t, horizon)
+
+
+def frozen_pool(eval_set: EvalSet, n: int) -> StartPool:
+    """The first ``n`` starts of the frozen evaluation set (outcomes not yet filled in)."""
+    es = eval_set
+    source = {**es.describe(), "pool": n, "pool_rule": "the first N starts of the set"}
+    return StartPool(es.body_angle[:n], es.hip_angle[:n], es.states[:n], source)
+
+
+def pool_from_evaluation(
+    directory: str,
+    *,
+    label: str,
+    weights_sha256: str | None,
+    model: ModelParams,
+    horizon: float,
+    criterion: str,
+    world: World = FLAT,
+    reference_dt: float | None = None,
+    warn: Callable[[str], object] | None = None,
+) -> StartPool:
+    """The pool and outcomes of a ``hopper evaluate --out`` directory.
+
+    The directory must evaluate the controller ``label`` (with weights ``weights_sha256``) on
+    ``model`` in ``world``, with ``horizon`` among its horizons and, for a ``criterion`` other
+    than ``com``, the outcomes under it.  ``source["evaluation_dt"]`` is its step [s];
+    ``warn`` is called with a message if that is not ``reference_dt`` [s].
+    """
+    d = Path(directory)
+    try:
+        arrays = read_npz(d / "results.npz")
+        config = read_json(d / "config.json")
+    except ValueError as exc:
+        raise ValueError(f"needs hopper evaluate --out files: {exc}") from None
+    try:
+        first = config["controllers"][0]
+        own_label = first.get("label")
+        dt = float(config["dt"])
+        horizons = [float(h) for h in arrays["horizons"]]
+        phi = np.asarray(arrays["body_angle"], dtype=np.float64)
+        alpha = np.asarray(arrays["hip_angle"], dtype=np.float64)
+        success = np.asarray(arrays["success"], dtype=np.bool_)
+        t_fall = np.asarray(arrays["t_fall"], dtype=np.float64)
+    except (KeyError, TypeError, IndexError, ValueError) as exc:
+        raise ValueError(f"not a hopper evaluate output ({exc})") from None
+    if own_label != label or first.get("weights_sha256") != weights_sha256:
+        raise ValueError(f"evaluates controller {own_label!r}, not --controller {label!r}")
+    if json_ready(config.get("model")) != json_ready(model.to_dict()):
+        raise ValueError("was evaluated on another plant than --preset/--param")
+    # Evaluations written before the world was recorded were all on flat ground.
+    if json_ready(config.get("world") or FLAT.to_dict()) != json_ready(world.to_dict()):
+        raise ValueError("was evaluated in another world than --terrain/--push")
+    rows = [i for i, h in enumerate(horizons) if math.isclose(h, horizon)]
+    if not rows:
+        raise ValueError(f"has horizons {horizons}; T = {horizon:g} s is needed")
+    if reference_dt is not None and warn is not None and not math.isclose(dt, reference_dt):
+        warn(f"{directory} was simulated at dt {dt:g} s, not {reference_dt:g} s")
+    states = drop_states(phi, alpha, model)
+    pool = StartPool(phi, alpha, states, {"evaluation": str(d), **config.get("starts", {})})
+    pool.success = success[rows[0]]
+    pool.t_fall = t_fall
+    own = config.get("success_criterion", "com")
+    if criterion != "com" or own != "com":
+        try:
+            pool.success = np.asarray(arrays[f"success_{criterion}"], dtype=np.bool_)[rows[0]]
+            if criterion != "com":
+                pool.t_fall = criterion_t_fall(
+                    criterion, t_fall, np.asarray(arrays["fell"], dtype=np.bool_),
+                    np.asarray(arrays["t_clear"], dtype=np.float64),
+                    np.asarray(arrays["t_upright"], dtype=np.float64)[rows[0]], horizon,
+                )  # fmt: skip
+        except KeyError:
+            raise ValueError(f"does not record the criterion --success {criterion}") from None
+    pool.source["evaluation_dt"] = dt
+    return pool
