@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hopper.analysis.ceiling_settings import CeilingSettings, controls_to_actions
-from hopper.controllers import Controller, HeldControls, controls, ranges
+from hopper.controllers import Controller, controls, ranges
+from hopper.hold import hold_step
 from hopper.integrate import CAUSE_NONE, SuccessParams, horizon_steps, record_every_for, simulate
 from hopper.params import P_M, ModelParams, P_m, P_r1, P_r2
 from hopper.state import (
@@ -194,10 +195,9 @@ def rollout(
         rows = np.flatnonzero(alive)
         if rows.size == 0:
             break
-        res = simulate(
-            state[rows], HeldControls(U[rows, k]), model=model,
-            world=_world_from_step(world, k * n_seg, dt), dt=dt, horizon=seg,
-            reward=settings.reward, weight_index=np.arange(rows.size), threads=threads,
+        res = hold_step(
+            state[rows], U[rows, k], period=seg, dt=dt, threads=threads, model=model,
+            world=_world_from_step(world, k * n_seg, dt), reward=settings.reward,
             record_every=record_every, stop_on=stop_on,
         )  # fmt: skip
         state[rows] = res.final_state

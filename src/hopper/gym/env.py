@@ -62,10 +62,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hopper.controllers import HeldControls, NetworkSpec
+from hopper.controllers import NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
 from hopper.controllers.ranges import centre_half
 from hopper.gym.randomize import EpisodeWorld, Randomization
+from hopper.hold import hold_step
 from hopper.initial_conditions import drop_states, sample_angles
 from hopper.integrate import (
     CAUSE_NAMES,
@@ -74,7 +75,6 @@ from hopper.integrate import (
     RewardParams,
     SuccessParams,
     horizon_steps,
-    simulate,
 )
 from hopper.params import N_PARAMS, ModelParams
 from hopper.params import preset as preset_params
@@ -511,16 +511,15 @@ class HopperBatch:
             hit = self._push_step[sel] == self.steps[sel][:, None]
             if hit.any():
                 self.states[sel, 5] += np.where(hit, self._push_dv[sel], 0.0).sum(axis=1)
-        res = simulate(
+        res = hold_step(
             self.states[sel],
-            HeldControls(U),
+            U,
+            period=cfg.control_dt,
+            dt=cfg.sim_dt,
+            threads=self.threads,
             packed=self._packed,
             plant_index=self._widx[:k] if isinstance(sel, slice) else sel,
-            dt=cfg.sim_dt,
-            horizon=cfg.control_dt,
             reward=cfg.reward,
-            weight_index=self._widx[:k],
-            threads=self.threads,
             upright_horizons=(cfg.control_dt,),
             success=cfg.success,
             stop_on=cfg.terminate_on,
