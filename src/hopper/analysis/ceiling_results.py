@@ -13,6 +13,7 @@ import json
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,8 +21,16 @@ import numpy as np
 from hopper.analysis.ceiling_settings import CeilingSettings
 from hopper.analysis.stats import wilson_interval
 from hopper.integrate import CAUSE_NAMES
+from hopper.io import to_json, write_json, write_npz
 
-__all__ = ["StartResult", "result_arrays", "select_failures", "start_records", "summarise"]
+__all__ = [
+    "StartResult",
+    "result_arrays",
+    "select_failures",
+    "start_records",
+    "summarise",
+    "write_results",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -308,3 +317,38 @@ def start_records(
         }
         for r in results
     ]
+
+
+def write_results(
+    npz_path: Path,
+    json_path: Path,
+    *,
+    config: dict[str, Any],
+    summary: dict[str, Any],
+    results: list[StartResult],
+    index: np.ndarray,
+    body_angle: np.ndarray,
+    hip_angle: np.ndarray,
+    controller_t_fall: np.ndarray,
+    settings: CeilingSettings,
+) -> tuple[Path, Path]:
+    """Write the study's arrays (``.npz``) and its document (``.json``); returns both paths.
+
+    ``config`` is JSON-ready (also stored in the ``.npz`` as ``config``); ``index`` (n,) are
+    the starts' positions in the pool, ``body_angle``, ``hip_angle`` (n,) [rad] and
+    ``controller_t_fall`` (n,) [s] theirs; the ``.json`` holds ``config``, ``summary`` and
+    :func:`start_records`.  Both are written atomically.
+    """
+    starts = start_records(results, index, body_angle, hip_angle, controller_t_fall)
+    npz = write_npz(
+        npz_path,
+        index=index,
+        body_angle=body_angle,
+        hip_angle=hip_angle,
+        controller_t_fall=controller_t_fall,
+        **result_arrays(results),
+        knot_times=settings.knot_times(),
+        config=np.array(to_json(config, indent=None)),
+    )
+    js = write_json(json_path, {"config": config, "summary": summary, "starts": starts})
+    return npz, js

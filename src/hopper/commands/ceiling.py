@@ -43,7 +43,7 @@ from hopper.analysis.ceiling import (
 )
 from hopper.analysis.ceiling_pool import StartPool as _Pool
 from hopper.analysis.ceiling_pool import frozen_pool, pool_from_evaluation
-from hopper.analysis.ceiling_results import result_arrays, start_records
+from hopper.analysis.ceiling_results import write_results
 from hopper.analysis.ros import evaluate_controller, json_ready, states_sha256
 from hopper.commands.common import (
     CLIError,
@@ -459,23 +459,15 @@ def _study(
     summary["wall_time_s"]["this_run"] = wall
     summary["resumed_starts"] = len(done)
     body, hip = pool.body_angle[index], pool.hip_angle[index]
-    starts = start_records(found, index, body, hip, controller_t)
     config["threads"] = args.threads
     config["concurrent"] = args.concurrent
     config["provenance"] = provenance()
     config = json_ready(config)
-    document = {"config": config, "summary": summary, "starts": starts}
-    npz = write_npz(
-        out / NPZ_FILE,
-        index=index,
-        body_angle=body,
-        hip_angle=hip,
-        controller_t_fall=controller_t,
-        **result_arrays(found),
-        knot_times=settings.knot_times(),
-        config=np.array(to_json(config, indent=None)),
-    )
-    js = write_json(out / JSON_FILE, document)
+    npz, js = write_results(
+        out / NPZ_FILE, out / JSON_FILE, config=config, summary=summary, results=found,
+        index=index, body_angle=body, hip_angle=hip, controller_t_fall=controller_t,
+        settings=settings,
+    )  # fmt: skip
 
     from hopper.viz.ceiling import plot_ceiling, plot_ceiling_strobe
     from hopper.viz.maps import save_figure
