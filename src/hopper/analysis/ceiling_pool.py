@@ -18,14 +18,28 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.ros import json_ready
+from hopper.analysis.ceiling_settings import CeilingSettings
+from hopper.analysis.ros import json_ready, states_sha256
 from hopper.evalset import EvalSet
 from hopper.initial_conditions import drop_states
 from hopper.io import read_json, read_npz
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
 
-__all__ = ["StartPool", "criterion_t_fall", "frozen_pool", "pool_from_evaluation"]
+__all__ = [
+    "EVALUATION_DT",
+    "FORMAT",
+    "StartPool",
+    "criterion_t_fall",
+    "frozen_pool",
+    "pool_from_evaluation",
+    "study_config",
+]
+
+#: Step of the controller's evaluation on the pool [s] (the accuracy reference of model.md §9).
+EVALUATION_DT = 1e-4
+#: Format of the study's files (its configuration and progress).
+FORMAT = "hopper-ceiling-1"
 
 
 class StartPool:
@@ -152,3 +166,51 @@ def pool_from_evaluation(
             raise ValueError(f"does not record the criterion --success {criterion}") from None
     pool.source["evaluation_dt"] = dt
     return pool
+
+
+def study_config(
+    pool: StartPool,
+    index: np.ndarray,
+    settings: CeilingSettings,
+    *,
+    seed: int,
+    n_requested: int,
+    controller: dict[str, Any],
+    model: ModelParams,
+    preset: str,
+    world: World,
+    plant_changes: dict[str, Any],
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The configuration of a study of the failures ``index`` (n,) of ``pool``, and its identity.
+
+    ``controller`` is the controller's description; ``plant_changes`` the changes of the plant
+    from its preset.  Returns ``(config, identity)``: ``config`` is written with the results;
+    ``identity`` is what a run's fingerprint is taken over (the configuration without the
+    world of a flat run, so those keep the fingerprints they had before the world was
+    recorded, and without the plant changes, which are in ``model`` already; plus ``index``).
+    """
+    config: dict[str, Any] = {
+        "command": "ceiling",
+        "format": FORMAT,
+        "controller": controller,
+        "model": model.to_dict(),
+        "preset": preset,
+        "settings": settings.to_dict(),
+        "seed": seed,
+        "n_requested": n_requested,
+        "n": int(index.size),
+        "selection": "numpy.random.default_rng(seed).choice of the failures at T, without "
+        "replacement, sorted; then one search seed per start from the same generator",
+        "pool": pool.source,
+        "pool_size": pool.n,
+        "pool_states_sha256": states_sha256(pool.states),
+        "evaluation_dt": pool.source.get("evaluation_dt", EVALUATION_DT),
+        "warm_start": settings.warm_start,
+        "success_criterion": settings.success_criterion,
+    }
+    if not world.nominal:
+        config["world"] = world.to_dict()
+    identity = {**config, "index": index}
+    config["world"] = world.to_dict()
+    config["plant_changes"] = plant_changes
+    return config, identity

@@ -41,8 +41,14 @@ from hopper.analysis.ceiling import (
     select_failures,
     summarise,
 )
+from hopper.analysis.ceiling_pool import (
+    EVALUATION_DT,
+    FORMAT,
+    frozen_pool,
+    pool_from_evaluation,
+    study_config,
+)
 from hopper.analysis.ceiling_pool import StartPool as _Pool
-from hopper.analysis.ceiling_pool import frozen_pool, pool_from_evaluation
 from hopper.analysis.ceiling_results import write_results
 from hopper.analysis.ros import evaluate_controller, json_ready, states_sha256
 from hopper.commands.common import (
@@ -64,9 +70,6 @@ from hopper.io import provenance, read_json, read_npz, to_json, write_json, writ
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
 
-#: Step of the controller's evaluation (the accuracy reference of model.md §9).
-EVALUATION_DT = 1e-4
-FORMAT = "hopper-ceiling-1"
 PROGRESS_FILE = "ceiling.progress.json"
 EVALUATION_CACHE = "ceiling.evaluation.npz"
 NPZ_FILE = "ceiling.npz"
@@ -402,33 +405,12 @@ def _study(
     if index.size < args.n:
         warn(f"only {index.size} failures among the {pool.n} starts; studying all of them")
     x0 = pool.states[index]
-    config: dict[str, Any] = {
-        "command": "ceiling",
-        "format": FORMAT,
-        "controller": nc.describe(),
-        "model": model.to_dict(),
-        "preset": args.preset,
-        "settings": settings.to_dict(),
-        "seed": args.seed,
-        "n_requested": args.n,
-        "n": int(index.size),
-        "selection": "numpy.random.default_rng(seed).choice of the failures at T, without "
-        "replacement, sorted; then one search seed per start from the same generator",
-        "pool": pool.source,
-        "pool_size": pool.n,
-        "pool_states_sha256": states_sha256(pool.states),
-        "evaluation_dt": pool.source.get("evaluation_dt", EVALUATION_DT),
-        "warm_start": settings.warm_start,
-        "success_criterion": settings.success_criterion,
-    }
-    changes = dict(param_changes_from_args(args))
-    # Flat runs keep the fingerprint they had before the world was recorded (their progress
-    # files stay valid); the plant changes are in "model" already.
-    if not world.nominal:
-        config["world"] = world.to_dict()
-    key = _fingerprint({**config, "index": index})
-    config["world"] = world.to_dict()
-    config["plant_changes"] = changes
+    config, identity = study_config(
+        pool, index, settings, seed=args.seed, n_requested=args.n, controller=nc.describe(),
+        model=model, preset=args.preset, world=world,
+        plant_changes=dict(param_changes_from_args(args)),
+    )  # fmt: skip
+    key = _fingerprint(identity)
     progress_path = out / PROGRESS_FILE
     done = _load_progress(progress_path, key, args.fresh)
     results: dict[int, StartResult] = dict(done)
