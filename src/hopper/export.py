@@ -19,8 +19,9 @@ operation for operation (``hopper.controllers.network.network_control``,
 * output ``controls`` ``(B, 2)``: hip torque ``u0`` [N m] and leg-actuator velocity ``u1``
   [m/s], of the same dtype as the input.
 
-A float32 model computes in float32 throughout (for runtimes without double precision): its
-controls agree with the kernel's to about 1e-5 relative, not to the 1e-6 of the float64 model.
+A float32 model computes in float32 throughout (for runtimes without double precision), so its
+controls agree with the kernel's less closely than the float64 model's (the tolerances are in
+the README, section "Export and interactive page").
 
 A held controller (``control_period > 0``, the MLPs trained on the Gymnasium environment) is
 evaluated at ``t = 0, P, 2P, ...`` and its controls held in between; the model computes one

@@ -12,9 +12,9 @@
 * :func:`rollout_policy` runs a deterministic policy from given starts to the horizon, each
   row until it falls, and returns the outcomes the ROS metric needs (``spec/metric.md`` §2).
 
-Calling the simulator costs some tens of microseconds of Python per call whatever the batch,
-against about ten microseconds of integration per hopper and control step (1 ms = ten RK4
-steps): batching amortises the first (``benchmarks/bench_gym.py`` measures both).
+Each simulator call has a fixed Python cost whatever the batch, on top of the integration per
+hopper and control step: batching amortises the first (``benchmarks/bench_gym.py`` measures
+both; see benchmarks/README.md, section "Gymnasium environment").
 """
 
 from __future__ import annotations
