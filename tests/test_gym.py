@@ -25,6 +25,7 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 from hopper.controllers import HeldControls, NetworkSpec, ZeroController  # noqa: E402
 from hopper.gym import ENV_ID, HopperEnvConfig, RaibertHopperEnv, RaibertHopperVectorEnv  # noqa: E402
 from hopper.gym.vector import rollout_policy  # noqa: E402
+from hopper.hold import hold_step  # noqa: E402
 from hopper.initial_conditions import drop_states, sample_angles  # noqa: E402
 from hopper.integrate import simulate  # noqa: E402
 
@@ -389,3 +390,16 @@ def test_train_ppo_smoke(tmp_path: Path) -> None:
     assert (tmp_path / "policy.zip").stat().st_size > 0
     with np.load(tmp_path / "results.npz", allow_pickle=False) as z:
         assert z["t_fall"].shape == (8,)
+
+
+def test_hold_step_is_one_held_simulation_of_every_row() -> None:
+    """The shared sample-and-hold step (hopper.hold) against a plain loop of one-row runs."""
+    phi, alpha = sample_angles(3, np.random.default_rng(8))
+    X = drop_states(phi, alpha)
+    U = np.array([[50.0, 0.1], [-120.0, -0.3], [0.0, 0.5]])
+    res = hold_step(X, U, period=0.05, dt=1e-4, stop_on="clear")
+    for i in range(3):
+        one = simulate(X[i], HeldControls(U[i][None, :]), dt=1e-4, horizon=0.05, stop_on="clear")
+        np.testing.assert_array_equal(res.final_state[i], np.ravel(one.final_state))
+        assert res.t_fall[i] == float(np.ravel(one.t_fall)[0])
+        assert res.reward_shaped[i] == float(np.ravel(one.reward_shaped)[0])
