@@ -62,9 +62,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hopper.controllers import HeldControls, NetworkSpec
+from hopper.controllers import NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
+from hopper.controllers.ranges import centre_half
 from hopper.gym.randomize import EpisodeWorld, Randomization
+from hopper.hold import hold_step
 from hopper.initial_conditions import drop_states, sample_angles
 from hopper.integrate import (
     CAUSE_NAMES,
@@ -73,7 +75,6 @@ from hopper.integrate import (
     RewardParams,
     SuccessParams,
     horizon_steps,
-    simulate,
 )
 from hopper.params import N_PARAMS, ModelParams
 from hopper.params import preset as preset_params
@@ -241,9 +242,7 @@ class HopperEnvConfig:
         return horizon_steps(self.horizon, self.control_dt)
 
     def _centre_half(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.array([self.u0_range[0], self.u1_range[0]])
-        hi = np.array([self.u0_range[1], self.u1_range[1]])
-        return 0.5 * (lo + hi), 0.5 * (hi - lo)
+        return centre_half(self.u0_range, self.u1_range)
 
     def controls_from_action(self, action: np.ndarray) -> np.ndarray:
         """Controls ``(..., 2)`` [N m, m/s] of actions ``(..., 2)`` in ``[-1, 1]`` (clipped)."""
@@ -512,16 +511,15 @@ class HopperBatch:
             hit = self._push_step[sel] == self.steps[sel][:, None]
             if hit.any():
                 self.states[sel, 5] += np.where(hit, self._push_dv[sel], 0.0).sum(axis=1)
-        res = simulate(
+        res = hold_step(
             self.states[sel],
-            HeldControls(U),
+            U,
+            period=cfg.control_dt,
+            dt=cfg.sim_dt,
+            threads=self.threads,
             packed=self._packed,
             plant_index=self._widx[:k] if isinstance(sel, slice) else sel,
-            dt=cfg.sim_dt,
-            horizon=cfg.control_dt,
             reward=cfg.reward,
-            weight_index=self._widx[:k],
-            threads=self.threads,
             upright_horizons=(cfg.control_dt,),
             success=cfg.success,
             stop_on=cfg.terminate_on,
