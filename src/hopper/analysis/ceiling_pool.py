@@ -24,6 +24,7 @@ from hopper.evalset import EvalSet
 from hopper.initial_conditions import drop_states
 from hopper.io import read_json, read_npz
 from hopper.params import ModelParams
+from hopper.starts import StartSet
 from hopper.world import FLAT, World
 
 __all__ = [
@@ -47,33 +48,43 @@ class StartPool:
 
     Attributes
     ----------
-    body_angle, hip_angle : (N,) drop angles φ and φ − θ [rad] (the Figure-3 plane).
-    states : (N, 12) the drops.
-    source : JSON-ready description of where the starts came from (written in the config).
+    starts : the drops (:class:`hopper.starts.StartSet`: angles on the Figure-3 plane, (N, 12)
+        states and the JSON-ready description written in the config).
     t_fall : (N,) the controller's first violation of the criterion [s], capped at T.
     success : (N,) bool, the controller met the criterion at T.
 
     Not frozen: the outcomes are filled in after the starts (evaluated or read from a cache).
     """
 
-    def __init__(
-        self,
-        body_angle: np.ndarray,
-        hip_angle: np.ndarray,
-        states: np.ndarray,
-        source: dict[str, Any],
-    ) -> None:
-        self.body_angle = body_angle
-        self.hip_angle = hip_angle
-        self.states = states
-        self.source = source
+    def __init__(self, starts: StartSet) -> None:
+        self.starts = starts
         self.t_fall = np.zeros(0)
         self.success = np.zeros(0, dtype=np.bool_)
 
     @property
+    def body_angle(self) -> np.ndarray:
+        """(N,) φ [rad]."""
+        return self.starts.body_angle
+
+    @property
+    def hip_angle(self) -> np.ndarray:
+        """(N,) φ − θ [rad]."""
+        return self.starts.hip_angle
+
+    @property
+    def states(self) -> np.ndarray:
+        """(N, 12) the drops."""
+        return self.starts.states
+
+    @property
+    def source(self) -> dict[str, Any]:
+        """Where the starts came from (JSON-ready)."""
+        return self.starts.source
+
+    @property
     def n(self) -> int:
         """Number of starts ``N``."""
-        return int(self.states.shape[0])
+        return self.starts.n
 
 
 def criterion_t_fall(
@@ -97,7 +108,7 @@ def frozen_pool(eval_set: EvalSet, n: int) -> StartPool:
     """The first ``n`` starts of the frozen evaluation set (outcomes not yet filled in)."""
     es = eval_set
     source = {**es.describe(), "pool": n, "pool_rule": "the first N starts of the set"}
-    return StartPool(es.body_angle[:n], es.hip_angle[:n], es.states[:n], source)
+    return StartPool(StartSet(es.body_angle[:n], es.hip_angle[:n], es.states[:n], source))
 
 
 def pool_from_evaluation(
@@ -149,7 +160,8 @@ def pool_from_evaluation(
     if reference_dt is not None and warn is not None and not math.isclose(dt, reference_dt):
         warn(f"{directory} was simulated at dt {dt:g} s, not {reference_dt:g} s")
     states = drop_states(phi, alpha, model)
-    pool = StartPool(phi, alpha, states, {"evaluation": str(d), **config.get("starts", {})})
+    source = {"evaluation": str(d), **config.get("starts", {})}
+    pool = StartPool(StartSet(phi, alpha, states, source))
     pool.success = success[rows[0]]
     pool.t_fall = t_fall
     own = config.get("success_criterion", "com")
