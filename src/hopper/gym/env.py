@@ -62,6 +62,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from hopper.adaptive import INTEGRATORS, AdaptiveSettings
 from hopper.controllers import NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
 from hopper.controllers.ranges import centre_half
@@ -129,7 +130,12 @@ class HopperEnvConfig:
     Attributes
     ----------
     control_dt : control step [s]: the action is held this long (default 1 ms).
-    sim_dt : RK4 step of the simulator [s]; must divide ``control_dt``.
+    sim_dt : RK4 step of the simulator [s]; must divide ``control_dt`` (under ``adaptive``,
+        only the grid of the control steps).
+    integrator : ``"rk4"`` (fixed step ``sim_dt``, the default) or ``"adaptive"`` (the
+        event-locating Dormand-Prince 5(4) of :mod:`hopper.adaptive`, restarted at every
+        control step, whose instants are exact step boundaries).
+    adaptive : its settings (:class:`hopper.adaptive.AdaptiveSettings`; None: the defaults).
     horizon : episode length [s] before truncation (paper §3: T = 5 s); a whole number of
         control steps.
     preset : name of the plant preset (:data:`hopper.params.PRESETS`).
@@ -149,6 +155,8 @@ class HopperEnvConfig:
 
     control_dt: float = field(default=1e-3, metadata={"unit": "s"})
     sim_dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
+    integrator: str = field(default="rk4", metadata={"doc": "rk4 or adaptive"})
+    adaptive: AdaptiveSettings | None = None
     horizon: float = field(default=5.0, metadata={"unit": "s", "source": "paper §3"})
     preset: str = "tedrake"
     model: ModelParams | None = None
@@ -185,6 +193,13 @@ class HopperEnvConfig:
             raise TypeError(f"world={self.world!r} must be a hopper.world.World")
         if self.randomize is not None and not isinstance(self.randomize, Randomization):
             raise TypeError(f"randomize={self.randomize!r} must be a Randomization or None")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator={self.integrator!r}; allowed: {', '.join(INTEGRATORS)}")
+        if self.adaptive is not None:
+            if not isinstance(self.adaptive, AdaptiveSettings):
+                raise TypeError(f"adaptive={self.adaptive!r} must be an AdaptiveSettings or None")
+            if self.integrator != "adaptive":
+                raise ValueError("adaptive settings apply to integrator='adaptive' only")
         if self.terminate_on not in STOP_ON:
             raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
         b = self.upright_bonus
@@ -232,6 +247,13 @@ class HopperEnvConfig:
         return self.model if self.model is not None else preset_params(self.preset)
 
     @property
+    def adaptive_settings(self) -> AdaptiveSettings | None:
+        """The adaptive integrator's settings (None under ``rk4``)."""
+        if self.integrator != "adaptive":
+            return None
+        return self.adaptive if self.adaptive is not None else AdaptiveSettings()
+
+    @property
     def substeps(self) -> int:
         """RK4 steps per control step."""
         return horizon_steps(self.control_dt, self.sim_dt)
@@ -264,6 +286,8 @@ class HopperEnvConfig:
         return {
             "control_dt": self.control_dt,
             "sim_dt": self.sim_dt,
+            "integrator": self.integrator,
+            "adaptive": self.adaptive_settings.to_dict() if self.adaptive_settings else None,
             "horizon": self.horizon,
             "substeps": self.substeps,
             "preset": None if self.model is not None else self.preset,
@@ -370,6 +394,13 @@ class HopperBatch:
         self._max_steps = config.max_steps
         self._widx = np.arange(self.n, dtype=np.int64)
         self._centre, self._half = config._centre_half()
+        # The integrator's keywords of every control step's simulation (none under rk4, so the
+        # default steps exactly as before).
+        self._integrator: dict[str, Any] = (
+            {"integrator": "adaptive", "adaptive": config.adaptive_settings}
+            if config.integrator == "adaptive"
+            else {}
+        )
         self.states = np.zeros((self.n, N_STATE))
         self.steps = np.zeros(self.n, dtype=np.int64)
         self.done = np.ones(self.n, dtype=np.bool_)
@@ -523,6 +554,7 @@ class HopperBatch:
             upright_horizons=(cfg.control_dt,),
             success=cfg.success,
             stop_on=cfg.terminate_on,
+            **self._integrator,
         )
         fell = res.fell
         steps = self.steps[sel] + 1
@@ -555,7 +587,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
     Parameters
     ----------
     control_dt, sim_dt, horizon, preset, model, reward, u0_range, u1_range, terminate_on,
-    upright_bonus : see :class:`HopperEnvConfig`.
+    upright_bonus, integrator : see :class:`HopperEnvConfig`.
     config : a complete :class:`HopperEnvConfig` instead of the separate options.
     render_mode : only ``None`` (the project draws robots from saved trajectories).
 
@@ -583,6 +615,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
         terminate_on: str = "com",
         upright_bonus: float = 0.0,
+        integrator: str = "rk4",
         config: HopperEnvConfig | None = None,
         render_mode: str | None = None,
     ) -> None:
@@ -593,7 +626,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
             config = HopperEnvConfig.from_options(
                 control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
                 model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
-                terminate_on=terminate_on, upright_bonus=upright_bonus,
+                terminate_on=terminate_on, upright_bonus=upright_bonus, integrator=integrator,
             )  # fmt: skip
         self.config = config
         self._batch = HopperBatch(config, 1)

@@ -105,8 +105,8 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
     Parameters
     ----------
     num_envs : number of hoppers ``B``.
-    control_dt, sim_dt, horizon, preset, model, reward, u0_range, u1_range, config :
-        as for :class:`hopper.gym.env.RaibertHopperEnv`.
+    control_dt, sim_dt, horizon, preset, model, reward, u0_range, u1_range, terminate_on,
+    upright_bonus, integrator, config : as for :class:`hopper.gym.env.RaibertHopperEnv`.
     autoreset_mode : ``AutoresetMode.NEXT_STEP`` (default: a finished sub-environment is
         reset by the following ``step``, whose action for it is ignored),
         ``AutoresetMode.SAME_STEP`` (reset within the step that ends the episode; the final
@@ -142,6 +142,7 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
         terminate_on: str = "com",
         upright_bonus: float = 0.0,
+        integrator: str = "rk4",
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None")
@@ -149,7 +150,7 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
             config = HopperEnvConfig.from_options(
                 control_dt=control_dt, sim_dt=sim_dt, horizon=horizon, preset=preset,
                 model=model, reward=reward, u0_range=u0_range, u1_range=u1_range,
-                terminate_on=terminate_on, upright_bonus=upright_bonus,
+                terminate_on=terminate_on, upright_bonus=upright_bonus, integrator=integrator,
             )  # fmt: skip
         try:
             mode = AutoresetMode(autoreset_mode)

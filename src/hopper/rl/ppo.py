@@ -96,6 +96,13 @@ class PPOSettings:
         default=0.01, metadata={"unit": "s", "doc": "control step: the action is held this long"}
     )
     sim_dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
+    integrator: str = field(
+        default="rk4",
+        metadata={"doc": "simulator of the episodes: 'rk4' (fixed sim_dt) or 'adaptive' "
+                  "(event-locating Dormand-Prince 5(4); sim_dt is then only its grid)"},
+    )  # fmt: skip
+    rtol: float = field(default=1e-7, metadata={"unit": "1", "doc": "adaptive: relative tolerance"})
+    atol: float = field(default=1e-9, metadata={"doc": "adaptive: absolute tolerance"})
     horizon: float = field(default=5.0, metadata={"unit": "s", "source": "paper §3: T = 5 s"})
     preset: str = field(default="tedrake", metadata={"doc": "plant preset (model.md §4)"})
     plant: tuple[tuple[str, float], ...] = field(
@@ -165,8 +172,10 @@ class PPOSettings:
             _positive_int(name, getattr(self, name))
         if not (isinstance(self.threads, int) and self.threads >= 0):
             raise ValueError(f"threads={self.threads!r} must be 0 (all cores) or a positive count")
-        for name in ("control_dt", "sim_dt", "horizon", "learning_rate"):
+        for name in ("control_dt", "sim_dt", "horizon", "learning_rate", "rtol", "atol"):
             _finite(name, getattr(self, name), low=0.0, strict=True)
+        if self.integrator not in ("rk4", "adaptive"):
+            raise ValueError(f"integrator={self.integrator!r}; allowed: rk4, adaptive")
         try:
             horizon_steps(self.control_dt, self.sim_dt)
         except ValueError:
@@ -269,12 +278,17 @@ class PPOSettings:
 
 
 def _env_config(settings: PPOSettings) -> Any:
+    from hopper.adaptive import AdaptiveSettings
     from hopper.gym import HopperEnvConfig
 
     plant, world = settings.plant_and_world()
     return HopperEnvConfig(
         control_dt=settings.control_dt,
         sim_dt=settings.sim_dt,
+        integrator=settings.integrator,
+        adaptive=AdaptiveSettings(rtol=settings.rtol, atol=settings.atol)
+        if settings.integrator == "adaptive"
+        else None,
         horizon=settings.horizon,
         preset=settings.preset,
         model=plant if settings.plant else None,
