@@ -127,11 +127,11 @@ def main(argv: list[str] | None = None) -> int:
     scratch = tomllib.loads(Path(args.scratch_config).read_text())["ppo"]
     scratch.update(sim_seconds=args.budget, seed=args.seed)
 
-    from hopper.commands.common import resolve_controller  # the CLI's own controller names
+    from hopper.named import controller_by_name  # the CLI's own controller names
 
     name = args.start_controller
     start_ctrl = (
-        resolve_controller(None, name) if name.endswith(".npz") else resolve_controller(name, None)
+        controller_by_name(None, name) if name.endswith(".npz") else controller_by_name(name, None)
     )
     (nominal,) = select_conditions("nominal")
     start_nominal = _measure(start_ctrl, nominal, args.n, args.horizon, args.dt)

@@ -491,7 +491,7 @@ def test_cli_errors(capsys: pytest.CaptureFixture[str], extra: list[str], messag
 def test_cli_default_starts_are_the_frozen_set() -> None:
     import argparse
 
-    from hopper.commands.evaluate import starts_from_args
+    from hopper.commands.options import starts_from_args
 
     args = argparse.Namespace(starts=None, n=None, seed=None)
     st = starts_from_args(args, MODEL)

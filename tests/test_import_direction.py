@@ -158,3 +158,37 @@ def test_only_the_command_line_imports_the_commands_even_lazily() -> None:
     graph = _graph()
     assert graph["hopper.__main__"] == {"hopper.cli"}
     assert "hopper.commands" in graph["hopper.cli"]
+
+
+ROOT = SRC.parent
+#: Files outside src/ that still import the commands.  benchmarks/compare_methods.py is being
+#: moved onto the library in a parallel change; drop it from here once that is merged.
+COMMAND_IMPORT_EXCEPTIONS = {"benchmarks/compare_methods.py"}
+
+
+def test_scripts_and_benchmarks_use_the_library_not_the_commands() -> None:
+    known = set(_modules())
+    offenders = {}
+    for folder in ("scripts", "benchmarks"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            rel = path.relative_to(ROOT).as_posix()
+            if rel in COMMAND_IMPORT_EXCEPTIONS:
+                continue
+            deps = _imports(f"{folder}.{path.stem}", path, known)
+            bad = sorted(d for d in deps if d.startswith("hopper.commands"))
+            if bad:
+                offenders[rel] = bad
+    assert offenders == {}
+
+
+def test_commands_share_helpers_only_through_common_and_options() -> None:
+    """A command module imports no other command's module (shared CLI helpers live in
+    :mod:`hopper.commands.common` and :mod:`hopper.commands.options`)."""
+    shared = {"hopper.commands", "hopper.commands.common", "hopper.commands.options"}
+    graph = _graph()
+    offenders = {
+        m: sorted(d for d in deps if d.startswith("hopper.commands.") and d not in shared)
+        for m, deps in graph.items()
+        if m.startswith("hopper.commands.") and m not in shared
+    }
+    assert {m: d for m, d in offenders.items() if d} == {}

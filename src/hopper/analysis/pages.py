@@ -28,27 +28,9 @@ from hopper.analysis.ros import (
     json_ready,
     revolution_counts,
 )
-from hopper.controllers import Controller
-from hopper.io import atomic_path, provenance, report_path, to_json, write_json, write_npz
+from hopper.io import atomic_path, provenance, to_json, write_json, write_npz
+from hopper.named import NamedController
 from hopper.starts import StartSet
-
-
-@dataclass(frozen=True, eq=False)
-class NamedController:
-    """A controller with the label a report shows and what identifies it."""
-
-    controller: Controller
-    label: str
-    weights: str | None = None
-    weights_sha256: str | None = None
-
-    def describe(self) -> dict[str, Any]:
-        d = self.controller.to_dict()
-        d["label"] = self.label
-        if self.weights is not None:
-            d["weights_file"] = report_path(self.weights)
-            d["weights_sha256"] = self.weights_sha256
-        return d
 
 
 def paired_dicts(a: Evaluation, b: Evaluation) -> list[dict[str, Any]]:

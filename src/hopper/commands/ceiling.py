@@ -57,12 +57,13 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.commands.evaluate import NamedController, named_controller, progress_bar
+from hopper.commands.options import named_controller, progress_bar
 from hopper.controllers import Controller
 from hopper.evalset import EVAL_SET_SIZE, load_eval_set
 from hopper.initial_conditions import drop_states
 from hopper.integrate import CAUSE_NAMES, SuccessParams
 from hopper.io import provenance, read_json, read_npz, to_json, write_json, write_npz
+from hopper.named import NamedController
 from hopper.params import ModelParams
 from hopper.world import FLAT, World
 

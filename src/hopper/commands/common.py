@@ -17,7 +17,14 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from hopper.controllers import CONTROLLER_NAMES, Controller, make_controller
+from hopper.controllers import Controller
+from hopper.named import (
+    CONTROLLER_CHOICES,
+    MissingWeightsError,
+    UnknownControllerError,
+    controller_by_name,
+    ignores_weights,
+)
 from hopper.params import PRESETS, ModelParams, preset
 from hopper.weights import SHIPPED_WEIGHTS
 from hopper.world import (
@@ -342,11 +349,6 @@ def refuse_world_options(args: argparse.Namespace, command: str, where: str) -> 
         raise CLIError("--terrain", terrain, why)
 
 
-#: Controllers that need no weights file: the built-in ones and those shipped as package data.
-NAMED_CONTROLLERS = (*CONTROLLER_NAMES, *SHIPPED_WEIGHTS)
-CONTROLLER_CHOICES = (*NAMED_CONTROLLERS, "network")
-
-
 def add_controller_options(p: argparse.ArgumentParser, *, required: bool = True) -> None:
     p.add_argument(
         "--controller",
@@ -356,32 +358,29 @@ def add_controller_options(p: argparse.ArgumentParser, *, required: bool = True)
     p.add_argument("--weights", default=None, help="weights file (.npz) of a network controller")
 
 
+@contextlib.contextmanager
+def controller_errors(option: str, name: str | None, weights: str | None) -> Iterator[None]:
+    """Around a :mod:`hopper.named` call: warn of an ignored ``--weights``, and turn its errors
+    into :class:`CLIError` naming ``option`` (the name) or ``--weights`` (the file)."""
+    if weights is not None and ignores_weights(name):
+        kind = "the shipped controller" if name in SHIPPED_WEIGHTS else "controller"
+        warn(f"--weights is ignored for {kind} {name!r}")
+    try:
+        yield
+    except MissingWeightsError:
+        raise CLIError(option, name, "the network controller needs --weights FILE") from None
+    except UnknownControllerError as exc:
+        raise CLIError(option, name, str(exc)) from None
+    except ValueError as exc:
+        raise CLIError("--weights", weights, str(exc)) from None
+
+
 def resolve_controller(
     name: str | None, weights: str | None, *, option: str = "--controller"
 ) -> Controller:
     """The controller named on the command line (a weights file implies ``network``)."""
-    if name is None and weights is not None:
-        name = "network"
-    if name in SHIPPED_WEIGHTS:
-        from hopper.weights import load_controller, shipped_weights_path
-
-        if weights is not None:
-            warn(f"--weights is ignored for the shipped controller {name!r}")
-        return load_controller(shipped_weights_path(name))
-    if name == "network" or (weights is not None and name not in NAMED_CONTROLLERS):
-        if weights is None:
-            raise CLIError(option, name, "the network controller needs --weights FILE")
-        from hopper.weights import load_controller
-
-        try:
-            return load_controller(weights)
-        except ValueError as exc:
-            raise CLIError("--weights", weights, str(exc)) from None
-    if name not in CONTROLLER_NAMES:
-        raise CLIError(option, name, f"allowed: {', '.join(CONTROLLER_CHOICES)}")
-    if weights is not None:
-        warn(f"--weights is ignored for controller {name!r}")
-    return make_controller(name)
+    with controller_errors(option, name, weights):
+        return controller_by_name(name, weights)
 
 
 def add_success_option(p: argparse.ArgumentParser) -> None:

@@ -6,328 +6,43 @@ the same as an area in rad², the restricted mean survival time, the stricter bo
 success, failures by cause; ``--horizons`` adds longer horizons, ``--dt-check`` the fraction of
 outcomes that flip at dt/2, ``--compare`` a second controller with the paired table and the
 exact McNemar test.
-
-The helpers here (controller labels, start selection, progress bars) are shared with
-``hopper map`` and ``hopper report``.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import NamedController, paired_dicts, write_evaluation
-from hopper.analysis.ros import (
-    Evaluation,
-    Simulator,
-    evaluate_controller,
-    json_ready,
-    revolution_counts,
-)
+from hopper.analysis.pages import paired_dicts, write_evaluation
+from hopper.analysis.ros import Evaluation, evaluate_controller, json_ready
 from hopper.commands.common import (
-    CLIError,
     add_controller_options,
     add_model_options,
     add_success_option,
-    add_workers_option,
-    check_count,
-    check_horizon,
     check_output_dir,
-    check_workers,
     model_from_args,
     positive_float,
-    require_dask,
-    resolve_controller,
-    warn,
     world_from_args,
 )
-from hopper.controllers import CONTROLLER_NAMES
-from hopper.evalset import frozen_starts
-from hopper.integrate import horizon_steps
-from hopper.io import file_sha256, to_json
-from hopper.params import ModelParams
-from hopper.starts import StartSet, random_starts, read_starts
-from hopper.weights import SHIPPED_WEIGHTS, load_controller
-
-#: Default step for measurements: the accuracy reference of model.md §9.
-DEFAULT_DT = 1e-4
-
-
-# --------------------------------------------------------------------------- controllers
-
-
-def named_controller(name: str | None, weights: str | None) -> NamedController:
-    """``--controller`` / ``--weights`` as a labelled controller."""
-    controller = resolve_controller(name, weights)
-    if name in SHIPPED_WEIGHTS:
-        from hopper.weights import shipped_weights_path
-
-        path = str(shipped_weights_path(name))
-        return NamedController(controller, name, path, file_sha256(path))
-    if controller.name in ("network", "mlp") and weights is not None:
-        return NamedController(
-            controller, f"{controller.name}:{Path(weights).stem}", weights, file_sha256(weights)
-        )
-    return NamedController(controller, controller.name)
-
-
-def controller_from_spec(text: str, *, option: str) -> NamedController:
-    """A controller named by ``NAME`` or given by a weights file (``FILE.npz``, ``network:FILE``).
-
-    Used by ``--compare NAME_OR_FILE`` and ``hopper report --controllers``.
-    """
-    spec = text.strip()
-    path = spec.split(":", 1)[1] if spec.startswith("network:") else spec
-    if spec in SHIPPED_WEIGHTS:
-        return named_controller(spec, None)
-    if spec in CONTROLLER_NAMES:
-        return NamedController(resolve_controller(spec, None, option=option), spec)
-    if spec.startswith("network:") or path.endswith(".npz") or Path(path).is_file():
-        try:
-            controller = load_controller(path)
-        except ValueError as exc:
-            raise CLIError(option, text, str(exc)) from None
-        return NamedController(controller, f"network:{Path(path).stem}", path, file_sha256(path))
-    raise CLIError(
-        option,
-        text,
-        f"allowed: a controller name ({', '.join((*CONTROLLER_NAMES, *SHIPPED_WEIGHTS))}) "
-        "or a weights file FILE.npz (also written network:FILE.npz)",
-    )
-
-
-# --------------------------------------------------------------------------- starts
-
-
-def add_start_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("starts (default: the frozen evaluation set of 10,000 starts)")
-    g.add_argument(
-        "--starts", default=None, metavar="FILE",
-        help="start angles: .npz with 1-D arrays body_angle, hip_angle [rad], or .csv with "
-        "those columns",
-    )  # fmt: skip
-    g.add_argument(
-        "--n", type=int, default=None, help="draw N fresh starts from the paper's distribution"
-    )
-    g.add_argument("--seed", type=int, default=None, help="seed for --n (default: 0)")
-
-
-def starts_from_args(args: argparse.Namespace, model: ModelParams) -> StartSet:
-    if args.starts is not None and args.n is not None:
-        raise CLIError("--starts", args.starts, "give either --starts FILE or --n N, not both")
-    if args.seed is not None and args.n is None:
-        raise CLIError("--seed", args.seed, "only used with --n N (fresh random starts)")
-    if args.starts is not None:
-        try:
-            st = read_starts(args.starts, model)
-        except ValueError as exc:
-            raise CLIError("--starts", args.starts, str(exc)) from None
-        if st.n_hip_out_of_range:
-            warn(
-                f"{st.n_hip_out_of_range} of {st.n} starts have hip angles outside the paper's "
-                "range; the area in rad² assumes the paper's rectangle"
-            )
-        return st
-    if args.n is not None:
-        check_count("--n", args.n)
-        seed = 0 if args.seed is None else args.seed
-        if seed < 0:
-            raise CLIError("--seed", seed, "must be a non-negative integer")
-        return random_starts(args.n, seed, model)
-    try:
-        return frozen_starts(model=model)
-    except ValueError as exc:
-        raise CLIError("--starts", "(frozen evaluation set)", str(exc)) from None
-
-
-# --------------------------------------------------------------------------- options
-
-
-def parse_horizons(text: str | None, option: str = "--horizons") -> tuple[float, ...]:
-    if text is None or not text.strip():
-        return ()
-    out = []
-    for part in text.split(","):
-        try:
-            v = float(part)
-        except ValueError:
-            raise CLIError(option, text, "must be comma-separated seconds, e.g. 5,10,20") from None
-        out.append(positive_float(option, v))
-    return tuple(out)
-
-
-def add_numerics_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--dt", type=float, default=DEFAULT_DT,
-        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference); with "
-        "--integrator adaptive only the grid of the horizons and of recorded samples",
-    )  # fmt: skip
-    add_integrator_options(p)
-    add_workers_option(p)
-    p.add_argument(
-        "--backend",
-        choices=("local", "dask"),
-        default="local",
-        help="where to simulate: local (threads of this process, default) or dask "
-        "(a Dask cluster; same bits)",
-    )
-    p.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="tcp://HOST:PORT",
-        help="Dask scheduler for --backend dask (default: start a local cluster)",
-    )
-
-
-def add_integrator_options(p: argparse.ArgumentParser) -> None:
-    """``--integrator``, ``--rtol``, ``--atol``, ``--max-step`` (read by
-    :func:`integrator_options`)."""
-    p.add_argument(
-        "--integrator", choices=("rk4", "adaptive"), default="rk4",
-        help="rk4 (default): fixed step --dt; adaptive: error-controlled Dormand-Prince 5(4) "
-        "that stops exactly at every contact and switch (--rtol, --atol, --max-step)",
-    )  # fmt: skip
-    p.add_argument(
-        "--rtol", type=float, default=None,
-        help="adaptive: relative error tolerance (default 1e-7)",
-    )  # fmt: skip
-    p.add_argument(
-        "--atol", type=float, default=None,
-        help="adaptive: absolute error tolerance, state units (default 1e-9)",
-    )  # fmt: skip
-    p.add_argument(
-        "--max-step", type=float, default=None,
-        help="adaptive: largest step [s] (default 0.05)",
-    )  # fmt: skip
-
-
-@contextmanager
-def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
-    """The simulator the options ask for: None (in-process) or a Dask cluster's ``simulate``."""
-    if args.backend != "dask":
-        if args.scheduler:
-            raise CLIError("--scheduler", args.scheduler, "needs --backend dask")
-        yield None
-        return
-    require_dask("--backend", "dask")
-    from hopper.evaluate.dask_backend import DaskBackend
-
-    try:
-        backend = DaskBackend(args.scheduler or None, workers=args.workers or None)
-    except ConnectionError as exc:
-        raise CLIError("--scheduler", args.scheduler or "(local cluster)", str(exc)) from None
-    with backend:
-        yield backend.simulate
-
-
-def integrator_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The ``integrator``, ``rtol``, ``atol``, ``max_step`` keywords the options ask for."""
-    integrator = getattr(args, "integrator", "rk4")
-    out: dict[str, Any] = {"integrator": integrator}
-    for opt, name in (("--rtol", "rtol"), ("--atol", "atol"), ("--max-step", "max_step")):
-        v = getattr(args, name, None)
-        if v is None:
-            continue
-        if integrator != "adaptive":
-            raise CLIError(opt, v, "applies to --integrator adaptive only")
-        out[name] = positive_float(opt, v)
-    return out
-
-
-def check_numerics(
-    args: argparse.Namespace, horizons: tuple[float, ...], *, horizon_option: str = "--horizon"
-) -> None:
-    positive_float("--dt", args.dt)
-    integrator_options(args)
-    check_workers(args)
-    for T in horizons:
-        check_horizon(horizon_option, T, args.dt)
-        try:
-            horizon_steps(T, args.dt)
-        except ValueError:
-            raise CLIError(
-                "--dt", args.dt, f"horizon {T:g} s must be a whole number of steps"
-            ) from None
-
-
-@contextmanager
-def progress_bar(
-    total: int, *, enabled: bool, desc: str
-) -> Iterator[Callable[[int], object] | None]:
-    """A tqdm bar on stderr when it is a terminal and ``enabled``; else no callback."""
-    if not (enabled and sys.stderr.isatty()):
-        yield None
-        return
-    from tqdm import tqdm
-
-    with tqdm(total=total, desc=desc, unit="sim", file=sys.stderr, dynamic_ncols=True) as bar:
-        yield bar.update
-
-
-# --------------------------------------------------------------------------- text output
-
-
-def _pct(x: float) -> str:
-    return f"{100 * x:.2f}%"
-
-
-def format_evaluation(label: str, ev: Evaluation) -> list[str]:
-    """Human-readable table of an evaluation, one line per horizon.
-
-    The headline columns are under the evaluation's criterion; the last columns give ROS under
-    each of the three criteria side by side (metric.md §2).
-    """
-    crits = ev.criteria
-    lines = [
-        f"{label} (success: {ev.criterion}):",
-        f"  {'T [s]':>6}  {'succ':>6}  {'ROS@T [95% Wilson]':<28}  {'area [rad²]':<21}  "
-        f"{'RMST [s]':>8}  " + "  ".join(f"{c:>8}" for c in crits),
-    ]
-    for T in ev.horizons:
-        s = ev.summary(T)
-        lines.append(
-            f"  {T:>6g}  {s['successes']:>6d}  {_pct(s['ros']):>7} "
-            f"[{_pct(s['ros_ci_low'])}, {_pct(s['ros_ci_high'])}]".ljust(47)
-            + f"  {s['area']:.3f} [{s['area_ci_low']:.3f}, {s['area_ci_high']:.3f}]"
-            + f"  {s['rmst']:>8.4f}  "
-            + "  ".join(f"{_pct(s['criteria'][c]['ros']):>8}" for c in crits)
-        )
-    if ev.revolutions is not None:
-        rev = revolution_counts(ev.revolutions)
-        lines.append(
-            f"  body turns over the run: median |turns| {rev['median_abs']:.2f}, "
-            f"{_pct(rev['fraction_at_least_one_turn'])} of runs turn at least once"
-        )
-    head = ev.summary()
-    causes = ", ".join(f"{k} {v}" for k, v in head["failures_by_cause"].items())
-    lines.append(f"  failures by T = {ev.horizon:g} s: {head['failures']} ({causes})")
-    if ev.success_half is not None:
-        flips = ", ".join(
-            f"T={T:g}s {ev.flips(T)} ({_pct((ev.flips(T) or 0) / ev.n)})" for T in ev.horizons
-        )
-        lines.append(f"  outcome flips at dt/2 = {ev.dt / 2:g} s: {flips}")
-    lines.append(f"  wall time {ev.wall_time:.1f} s")
-    return lines
-
-
-def format_paired(label_a: str, label_b: str, paired: list[dict[str, Any]]) -> list[str]:
-    lines = [f"paired ({label_a} = A, {label_b} = B):"]
-    for d in paired:
-        lines.append(
-            f"  T={d['horizon']:g} s: both {d['both']}, only A {d['only_a']}, only B "
-            f"{d['only_b']}, neither {d['neither']}; exact McNemar p = {d['mcnemar_p']:.3g}"
-        )
-    return lines
-
-
-# --------------------------------------------------------------------------- command
+from hopper.commands.options import (
+    add_numerics_options,
+    add_start_options,
+    check_numerics,
+    controller_from_spec,
+    format_evaluation,
+    format_paired,
+    integrator_options,
+    named_controller,
+    parse_horizons,
+    progress_bar,
+    simulation_backend,
+    starts_from_args,
+)
+from hopper.io import to_json
+from hopper.named import NamedController
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -63,7 +63,7 @@ def check_states(n: int, seed: int = 0) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     from hopper import export
-    from hopper.commands.evaluate import named_controller
+    from hopper.commands.options import named_controller
 
     if args.format not in FORMATS:
         raise CLIError("--format", args.format, f"allowed: {', '.join(FORMATS)}")

@@ -26,7 +26,7 @@ from hopper.commands.common import (
     positive_float,
     world_from_args,
 )
-from hopper.commands.evaluate import (
+from hopper.commands.options import (
     add_numerics_options,
     check_numerics,
     controller_from_spec,

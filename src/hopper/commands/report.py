@@ -27,9 +27,11 @@ from hopper.analysis.pages import (
     _ros_cell,
     criteria_rows,
     metric_rows,
+    paired_dicts,
     paired_table,
     to_html,
     to_markdown,
+    write_evaluation,
     write_text,
 )
 from hopper.analysis.ros import (
@@ -48,25 +50,23 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.commands.evaluate import (
-    NamedController,
-    StartSet,
+from hopper.commands.options import (
     add_numerics_options,
     add_start_options,
     check_numerics,
     controller_from_spec,
     integrator_options,
-    paired_dicts,
     parse_horizons,
     progress_bar,
     simulation_backend,
     starts_from_args,
-    write_evaluation,
 )
 from hopper.initial_conditions import START_AREA, drop_states
 from hopper.integrate import simulate
 from hopper.io import provenance, write_json
+from hopper.named import NamedController
 from hopper.params import ModelParams
+from hopper.starts import StartSet
 from hopper.viz.maps import save_figure, save_map_figures
 from hopper.viz.survival import plot_revolutions, plot_survival
 from hopper.world import World

@@ -38,7 +38,7 @@ from hopper.commands.common import (
     output_lock,
     positive_float,
 )
-from hopper.commands.evaluate import check_numerics, controller_from_spec
+from hopper.commands.options import check_numerics, controller_from_spec
 from hopper.evalset import EVAL_SET_SIZE, frozen_starts
 from hopper.integrate import CRITERIA
 from hopper.io import provenance, read_json, write_json

@@ -1,6 +1,6 @@
 """``hopper strobe``: the picture of one drop (the paper's Figure 2), optionally an animation.
 
-The same run as ``hopper simulate`` (shared code in :mod:`hopper.commands.simulate`), with the
+The same run as ``hopper simulate`` (:mod:`hopper.analysis.drop`), with the
 strobe as its output: the robot every ``--interval`` seconds, fill darkening with time.
 """
 
@@ -9,12 +9,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from hopper.commands.simulate import add_run_options, run_from_args, write_pictures
+from hopper.analysis.drop import draw_drop
+from hopper.commands.options import add_run_options, drop_from_args
 
 
 def _run(args: argparse.Namespace) -> int:
-    run = run_from_args(args)
-    written = write_pictures(run)
+    run, pictures = drop_from_args(args)
+    written = draw_drop(run, pictures)
     s = run.summary()
     outcome = f"fell at {s['t_fall']:.4f} s ({s['cause']})" if s["fell"] else "did not fall"
     print(f"{s['controller']}: {outcome}")
