@@ -65,10 +65,11 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.commands.evaluate import NamedController, named_controller, progress_bar
+from hopper.commands.options import named_controller, progress_bar
 from hopper.evalset import EVAL_SET_SIZE, load_eval_set
 from hopper.integrate import SuccessParams
 from hopper.io import provenance, to_json
+from hopper.named import NamedController
 from hopper.params import ModelParams
 from hopper.runner import ItemStore, KeyMismatchError, read_record, write_record
 from hopper.world import FLAT, World

@@ -20,7 +20,7 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.commands.evaluate import (
+from hopper.commands.options import (
     add_numerics_options,
     add_start_options,
     check_numerics,
