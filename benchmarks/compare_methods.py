@@ -52,8 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from hopper.commands.common import CLIError
 from hopper.config import METHOD_SECTIONS, ConfigError, TrainConfig, diff_keys, load_config
+from hopper.errors import OptionError as CLIError
 from hopper.io import atomic_path, provenance, read_json, report_path, write_json
 from hopper.runner import read_record, write_record
 from hopper.train import plan_stages

@@ -229,7 +229,8 @@ def evaluate(model: Any, record: dict[str, Any], args: argparse.Namespace, log: 
             "training_sim_seconds": record.get("simulated_seconds"),
         }
     )
-    from hopper.analysis.pages import NamedController, write_evaluation
+    from hopper.analysis.pages import write_evaluation
+    from hopper.named import NamedController
 
     named = NamedController(description, "ppo")  # type: ignore[arg-type]
     summary = ev.to_dict()

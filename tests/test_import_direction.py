@@ -161,9 +161,8 @@ def test_only_the_command_line_imports_the_commands_even_lazily() -> None:
 
 
 ROOT = SRC.parent
-#: Files outside src/ that still import the commands.  benchmarks/compare_methods.py is being
-#: moved onto the library in a parallel change; drop it from here once that is merged.
-COMMAND_IMPORT_EXCEPTIONS = {"benchmarks/compare_methods.py"}
+#: Files outside src/ that may import the commands: none.
+COMMAND_IMPORT_EXCEPTIONS: set[str] = set()
 
 
 def test_scripts_and_benchmarks_use_the_library_not_the_commands() -> None:

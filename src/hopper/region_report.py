@@ -20,21 +20,15 @@ from typing import Any
 import numpy as np
 
 from hopper.analysis.maps import MapData, compute_map
-from hopper.analysis.pages import (
-    NamedController,
-    StartSet,
-    paired_dicts,
-    to_html,
-    to_markdown,
-    write_evaluation,
-    write_text,
-)
+from hopper.analysis.pages import paired_dicts, to_html, to_markdown, write_evaluation, write_text
 from hopper.analysis.region_page import ReportSettings, region_page
 from hopper.analysis.ros import Evaluation, evaluate_controller, json_ready
 from hopper.initial_conditions import drop_states
 from hopper.integrate import simulate
 from hopper.io import provenance, write_json
+from hopper.named import NamedController
 from hopper.params import ModelParams
+from hopper.starts import StartSet
 from hopper.viz.maps import save_figure, save_map_figures
 from hopper.viz.survival import plot_revolutions, plot_survival
 from hopper.world import World

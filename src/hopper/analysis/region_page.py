@@ -15,20 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from hopper.analysis.maps import MapData
-from hopper.analysis.pages import (
-    Block,
-    NamedController,
-    StartSet,
-    _pct,
-    _ros_cell,
-    criteria_rows,
-    metric_rows,
-    paired_table,
-)
+from hopper.analysis.pages import Block, _pct, _ros_cell, criteria_rows, metric_rows, paired_table
 from hopper.analysis.ros import CRITERION_TEXT, Evaluation, json_ready
 from hopper.initial_conditions import START_AREA
 from hopper.io import provenance
+from hopper.named import NamedController
 from hopper.params import ModelParams
+from hopper.starts import StartSet
 from hopper.world import World
 
 __all__ = ["ReportSettings", "region_page"]

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hopper.controllers import Controller
+from hopper.errors import OptionError
 from hopper.named import (
     CONTROLLER_CHOICES,
     MissingWeightsError,
@@ -37,15 +38,9 @@ from hopper.world import (
     parse_terrain,
 )
 
-
-class CLIError(Exception):
-    """A bad command-line value: ``option``, ``value`` and what is allowed."""
-
-    def __init__(self, option: str, value: Any, allowed: str) -> None:
-        super().__init__(f"{option} {value!s}: {allowed}")
-        self.option = option
-        self.value = value
-        self.allowed = allowed
+#: A bad command-line value: ``option``, ``value`` and what is allowed (one class with the
+#: library's :class:`hopper.errors.OptionError`).
+CLIError = OptionError
 
 
 def warn(message: str) -> None:

@@ -12,13 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import StartSet, _pct
+from hopper.analysis.pages import _pct
 from hopper.analysis.ros import CRITERION_TEXT, json_ready
 from hopper.io import provenance, write_json, write_npz
 from hopper.reproduce.budgets import LABELS, LEARNED, PRESET, RAIBERT, TRAINED
 from hopper.reproduce.evaluations import load_evaluation
 from hopper.reproduce.steps import Context, Named
 from hopper.reproduce.training import ppo_settings, training_of
+from hopper.starts import StartSet
 
 __all__ = ["step_report"]
 
@@ -112,7 +113,6 @@ def _write_report(
 ) -> dict[str, Any]:
     from hopper.analysis.pages import (
         Block,
-        NamedController,
         criteria_rows,
         metric_rows,
         paired_dicts,
@@ -121,6 +121,7 @@ def _write_report(
         write_evaluation,
         write_text,
     )
+    from hopper.named import NamedController
 
     out, plan, s = ctx.out, ctx.plan, ctx.settings
     evals = {nc.label: load_evaluation(out / "evaluation" / f"{nc.label}.npz") for nc in named}

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.pages import StartSet
 from hopper.analysis.ros import Evaluation, evaluate_controller, states_sha256
 from hopper.controllers import Controller, RaibertController
 from hopper.io import file_sha256, read_json, read_npz, report_path, write_npz
@@ -24,6 +23,7 @@ from hopper.params import ModelParams
 from hopper.reproduce.budgets import LABELS, LEARNED, RAIBERT, TRAINED, Budget, ReproduceSettings
 from hopper.reproduce.evaluations import load_evaluation, save_evaluation
 from hopper.runner import StepRunner
+from hopper.starts import StartSet
 
 __all__ = [
     "RECOVERY_RULES",
@@ -92,13 +92,10 @@ def eval_starts(ctx: Context) -> StartSet:
     from hopper.evalset import load_eval_set
 
     es = load_eval_set(ctx.model)
-    n = es.n if ctx.plan.n_eval is None else min(ctx.plan.n_eval, es.n)
-    source: dict[str, Any] = dict(es.describe())
-    if n < es.n:
-        source.update(subset=f"first {n} of {es.n}", n=n)
-    states = np.ascontiguousarray(es.states[:n])
-    source["sha256_states"] = states_sha256(states)
-    return StartSet(es.body_angle[:n].copy(), es.hip_angle[:n].copy(), states, source)
+    first = es.first(es.n if ctx.plan.n_eval is None else min(ctx.plan.n_eval, es.n))
+    states = np.ascontiguousarray(first.states)
+    source = {**first.source, "sha256_states": states_sha256(states)}
+    return StartSet(first.body_angle.copy(), first.hip_angle.copy(), states, source)
 
 
 def step_evaluate(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:

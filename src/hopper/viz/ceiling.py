@@ -8,7 +8,6 @@ written here.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -17,9 +16,9 @@ from matplotlib.figure import Figure
 
 from hopper.analysis.ceiling import CeilingSettings, StartResult, replay
 from hopper.controllers import Controller
-from hopper.initial_conditions import BODY_ANGLE_RANGE, HIP_ANGLE_RANGE
 from hopper.integrate import SuccessParams
 from hopper.params import ModelParams
+from hopper.viz.maps import style_plane_axes
 from hopper.viz.strobe import plot_strobe
 from hopper.world import World
 
@@ -75,15 +74,7 @@ def plot_ceiling(
             body[mask], hip[mask], s=18, marker=marker, linewidths=1.0,
             label=f"{text} ({int(mask.sum())})", **colours,
         )  # fmt: skip
-    ax.set_xlim(BODY_ANGLE_RANGE)
-    ax.set_ylim(HIP_ANGLE_RANGE)
-    ax.set_aspect("equal")
-    ticks = np.arange(-4, 5) * math.pi / 4
-    names = ["−π", "−3π/4", "−π/2", "−π/4", "0", "π/4", "π/2", "3π/4", "π"]
-    ax.set_xticks(ticks, names)
-    ax.set_yticks([-1.0, -0.5, 0.0, 0.5, 1.0])
-    ax.set_xlabel("φ [rad]")
-    ax.set_ylabel("φ − θ [rad]")
+    style_plane_axes(ax)
     if criterion == "upright":
         question = (
             f"does {open_loop or 0:g} s of open loop, then {label}, keep it clear and end upright"

@@ -54,7 +54,8 @@ def _extent() -> tuple[float, float, float, float]:
     return (BODY_ANGLE_RANGE[0], BODY_ANGLE_RANGE[1], HIP_ANGLE_RANGE[0], HIP_ANGLE_RANGE[1])
 
 
-def _style_axes(ax: Axes) -> None:
+def style_plane_axes(ax: Axes) -> None:
+    """Axes of the Figure-3 plane (metric.md §4): φ across, φ − θ up, the paper's ranges."""
     ax.set_xlim(BODY_ANGLE_RANGE)
     ax.set_ylim(HIP_ANGLE_RANGE)
     ax.set_aspect("equal")
@@ -64,6 +65,10 @@ def _style_axes(ax: Axes) -> None:
     ax.set_yticks([-1.0, -0.5, 0.0, 0.5, 1.0])
     ax.set_xlabel("φ [rad]")
     ax.set_ylabel("φ − θ [rad]")
+
+
+def _style_axes(ax: Axes) -> None:
+    style_plane_axes(ax)
     for spine in ax.spines.values():
         spine.set_linewidth(0.8)
 
