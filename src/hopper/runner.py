@@ -1,6 +1,6 @@
 """Resumable work: records keyed by the hash of what produced them, and a runner of named steps.
 
-Three pieces, each usable alone:
+Four pieces, each usable alone:
 
 * :func:`config_key` hashes a configuration (any JSON-ready mapping) to a SHA-256 hex key;
 * :func:`read_record` / :func:`write_record` keep one keyed record per file (``.json``: a
