@@ -15,42 +15,31 @@ schedule over the first ``--open-loop`` seconds, then the controller itself to T
 keep ``clear`` and end upright and nearly still through the last second: open loop alone cannot
 hold a state upright).
 
-Writes under ``--out``: ``ceiling.npz`` and ``ceiling.json`` (per start: frozen-set index,
-body and hip angle, the controller's t_f, the best open-loop t_f, saved at each step size,
-the schedule; the resolved configuration, seed and provenance), ``ceiling.png`` (the failures on
-the (φ, φ − θ) plane of the Figure-3 map, saved or not) and ``ceiling_strobe.png`` (one saved
-start replayed).  Each finished start is recorded atomically in ``ceiling.progress.json``; the
-same command run again continues where a killed run stopped, with the same results.
+Writes under ``--out`` the results (``ceiling.npz``, ``ceiling.json``), the pictures
+(``ceiling.png``, ``ceiling_strobe.png``) and the progress of the run
+(:mod:`hopper.analysis.ceiling_study`); the same command run again continues where a killed run
+stopped, with the same results.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import math
-import time
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-
-from hopper.analysis.ceiling import (
-    CeilingSettings,
-    StartResult,
-    search_ceiling,
-    select_failures,
-    summarise,
+from hopper.analysis.ceiling import CeilingSettings
+from hopper.analysis.ceiling_study import (
+    CeilingStudy,
+    EvaluationDirError,
+    EvaluationDirWarning,
+    FrozenSetError,
+    NoFailuresError,
+    PoolSizeError,
+    StudyError,
+    StudyWarning,
+    run_study,
 )
-from hopper.analysis.ceiling_pool import (
-    EVALUATION_DT,
-    FORMAT,
-    frozen_pool,
-    pool_from_evaluation,
-    study_config,
-)
-from hopper.analysis.ceiling_pool import StartPool as _Pool
-from hopper.analysis.ceiling_results import write_results
-from hopper.analysis.ros import evaluate_controller, json_ready, states_sha256
+from hopper.analysis.ros import json_ready
 from hopper.commands.common import (
     CLIError,
     add_controller_options,
@@ -66,20 +55,11 @@ from hopper.commands.common import (
     world_from_args,
 )
 from hopper.commands.options import named_controller, progress_bar
-from hopper.evalset import EVAL_SET_SIZE, load_eval_set
+from hopper.evalset import EVAL_SET_SIZE
 from hopper.integrate import SuccessParams
-from hopper.io import provenance, to_json
+from hopper.io import to_json
 from hopper.named import NamedController
-from hopper.params import ModelParams
-from hopper.runner import ItemStore, KeyMismatchError, read_record, write_record
-from hopper.world import FLAT, World
 
-PROGRESS_FILE = "ceiling.progress.json"
-EVALUATION_CACHE = "ceiling.evaluation.npz"
-NPZ_FILE = "ceiling.npz"
-JSON_FILE = "ceiling.json"
-PNG_FILE = "ceiling.png"
-STROBE_FILE = "ceiling_strobe.png"
 _DEFAULTS = CeilingSettings()
 
 
@@ -244,111 +224,6 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
         ) from None
 
 
-# --------------------------------------------------------------------------- the pool
-
-
-def _from_evaluation(
-    directory: str,
-    nc: NamedController,
-    model: ModelParams,
-    horizon: float,
-    criterion: str,
-    world: World = FLAT,
-) -> _Pool:
-    try:
-        return pool_from_evaluation(
-            directory, label=nc.label, weights_sha256=nc.weights_sha256, model=model,
-            horizon=horizon, criterion=criterion, world=world, reference_dt=EVALUATION_DT,
-            warn=lambda text: warn(f"--evaluation {text}"),
-        )  # fmt: skip
-    except ValueError as exc:
-        raise CLIError("--evaluation", directory, str(exc)) from None
-
-
-def _frozen_pool(size: int | None, model: ModelParams) -> _Pool:
-    try:
-        es = load_eval_set(model)
-    except ValueError as exc:
-        raise CLIError("--pool", "(frozen evaluation set)", str(exc)) from None
-    n = es.n if size is None else size
-    if not 1 <= n <= es.n:
-        raise CLIError("--pool", size, f"must lie in [1, {es.n}]")
-    return frozen_pool(es, n)
-
-
-def _evaluate_pool(
-    pool: _Pool,
-    nc: NamedController,
-    model: ModelParams,
-    horizon: float,
-    args: argparse.Namespace,
-    out: Path,
-    world: World = FLAT,
-) -> None:
-    """The controller's outcomes on the pool, from the cache in ``out`` when it matches."""
-    what = {
-        "controller": nc.describe(),
-        "model": model.to_dict(),
-        "states_sha256": states_sha256(pool.states),
-        "dt": EVALUATION_DT,
-        "horizon": horizon,
-    }
-    if args.success != "com":
-        what["criterion"] = args.success
-    if not world.nominal:
-        what["world"] = world.to_dict()
-    key = _fingerprint(what)
-    cache = out / EVALUATION_CACHE
-    c = read_record(cache, key, field="fingerprint")
-    if c is not None and {"t_fall", "success"} <= c.keys():
-        pool.t_fall = np.asarray(c["t_fall"], dtype=np.float64)
-        pool.success = np.asarray(c["success"], dtype=np.bool_)
-        return
-    with progress_bar(pool.n, enabled=not args.json, desc="evaluate") as progress:
-        ev = evaluate_controller(
-            nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
-            horizons=(horizon,), threads=args.workers, progress=progress, criterion=args.success,
-        )  # fmt: skip
-    pool.t_fall = ev.t_fall
-    if args.success != "com":
-        pool.t_fall = np.minimum(ev.failure_time(args.success, horizon), ev.horizons[0])
-    pool.success = ev.success[0]
-    write_record(cache, key, {"t_fall": pool.t_fall, "success": ev.success[0]}, field="fingerprint")
-
-
-# --------------------------------------------------------------------------- progress file
-
-
-def _fingerprint(obj: Any) -> str:
-    return hashlib.sha256(to_json(json_ready(obj), indent=None).encode()).hexdigest()
-
-
-def _progress_store(path: Path, key: str) -> ItemStore:
-    return ItemStore(path, key, FORMAT, key_field="fingerprint", items_field="results")
-
-
-def _load_progress(path: Path, key: str, fresh: bool) -> dict[int, StartResult]:
-    if fresh:
-        return {}
-    try:
-        items = _progress_store(path, key).load()
-        return {i: StartResult.from_dict(r) for i, r in items.items()}
-    except KeyMismatchError:
-        raise CLIError(
-            "--out", path.parent,
-            "holds a run with other options (controller, seed, n, search settings or "
-            "starts); use another --out, or --fresh to discard it",
-        ) from None  # fmt: skip
-    except (ValueError, KeyError, TypeError) as exc:
-        raise CLIError(
-            "--out", path.parent, f"{path.name} is unreadable ({exc}); --fresh discards it"
-        ) from None
-
-
-def _save_progress(path: Path, key: str, results: dict[int, StartResult]) -> None:
-    _progress_store(path, key).save({i: results[i].to_dict() for i in results})
-
-
 # --------------------------------------------------------------------------- command
 
 
@@ -369,112 +244,55 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
     out = Path(args.out) if args.out else Path("out") / f"ceiling_{nc.label.replace(':', '_')}"
     check_output_dir("--out", out)
+
+    def say(w: StudyWarning) -> None:
+        warn(f"--evaluation {w}" if isinstance(w, EvaluationDirWarning) else str(w))
+
     # One run at a time in an output directory: a second gets an error, not mixed progress.
     with output_lock("--out", out):
-        return _study(args, settings, model, nc, out, world)
+        try:
+            study = run_study(
+                nc, settings, model, out, n=args.n, seed=args.seed, preset=args.preset,
+                plant_changes=dict(param_changes_from_args(args)), world=world,
+                evaluation=args.evaluation, pool_size=args.pool, workers=args.workers,
+                concurrent=args.concurrent, fresh=args.fresh, warn=say,
+                bars=lambda desc, total: progress_bar(total, enabled=not args.json, desc=desc),
+            )  # fmt: skip
+        except StudyError as exc:
+            option, value = _option_of(exc, args, nc, out)
+            raise CLIError(option, value, str(exc)) from None
+    _print(args, settings, nc, study)
+    return 0
 
 
-def _study(
-    args: argparse.Namespace,
-    settings: CeilingSettings,
-    model: ModelParams,
-    nc: NamedController,
-    out: Path,
-    world: World = FLAT,
-) -> int:
-    if args.evaluation is not None:
-        pool = _from_evaluation(args.evaluation, nc, model, settings.horizon, args.success, world)
-    else:
-        pool = _frozen_pool(args.pool, model)
-        _evaluate_pool(pool, nc, model, settings.horizon, args, out, world)
+def _option_of(
+    exc: StudyError, args: argparse.Namespace, nc: NamedController, out: Path
+) -> tuple[str, object]:
+    """The option (and its value) a study's error is about."""
+    if isinstance(exc, EvaluationDirError):
+        return "--evaluation", args.evaluation
+    if isinstance(exc, FrozenSetError):
+        return "--pool", "(frozen evaluation set)"
+    if isinstance(exc, PoolSizeError):
+        return "--pool", args.pool
+    if isinstance(exc, NoFailuresError):
+        return "--controller", nc.label
+    return "--out", out  # ProgressFileError
 
-    rng = np.random.default_rng(args.seed)
-    if pool.success.all():
-        raise CLIError("--controller", nc.label, f"has no failure among the {pool.n} starts")
-    index = select_failures(pool.success, args.n, rng)
-    if index.size < args.n:
-        warn(f"only {index.size} failures among the {pool.n} starts; studying all of them")
-    x0 = pool.states[index]
-    config, identity = study_config(
-        pool, index, settings, seed=args.seed, n_requested=args.n, controller=nc.describe(),
-        model=model, preset=args.preset, world=world,
-        plant_changes=dict(param_changes_from_args(args)),
-    )  # fmt: skip
-    key = _fingerprint(identity)
-    progress_path = out / PROGRESS_FILE
-    done = _load_progress(progress_path, key, args.fresh)
-    results: dict[int, StartResult] = dict(done)
 
-    start = time.perf_counter()
-    with progress_bar(int(index.size), enabled=not args.json, desc="ceiling") as bar:
-        if bar is not None and done:
-            bar(len(done))
-
-        def record(r: StartResult) -> None:
-            results[r.position] = r
-            _save_progress(progress_path, key, results)
-            if bar is not None:
-                bar(1)
-
-        found = search_ceiling(
-            x0, rng=rng, settings=settings, model=model, controller=nc.controller,
-            done=done, progress=record, concurrent=args.concurrent, threads=args.workers,
-            world=None if world.nominal else world,
-        )  # fmt: skip
-    wall = time.perf_counter() - start
-
-    controller_t = pool.t_fall[index]
-    summary = summarise(
-        found, settings, controller_t_fall=controller_t,
-        pool_successes=int(pool.success.sum()), pool_size=pool.n,
-    )  # fmt: skip
-    summary["wall_time_s"]["this_run"] = wall
-    summary["resumed_starts"] = len(done)
-    body, hip = pool.body_angle[index], pool.hip_angle[index]
-    config["threads"] = args.workers
-    config["concurrent"] = args.concurrent
-    config["provenance"] = provenance()
-    config = json_ready(config)
-    npz, js = write_results(
-        out / NPZ_FILE, out / JSON_FILE, config=config, summary=summary, results=found,
-        index=index, body_angle=body, hip_angle=hip, controller_t_fall=controller_t,
-        settings=settings,
-    )  # fmt: skip
-
-    from hopper.viz.ceiling import plot_ceiling, plot_ceiling_strobe
-    from hopper.viz.maps import save_figure
-
-    saved = np.array([r.saved for r in found])
-    fig = plot_ceiling(
-        pool.body_angle, pool.hip_angle, pool.success, body, hip, saved,
-        np.array([r.saved_search for r in found]),
-        np.array([r.min_body_height > 0.0 for r in found]), label=nc.label,
-        horizon=settings.horizon, dt_search=settings.dt_search, dt_confirm=settings.dt_confirm,
-        criterion=settings.success_criterion,
-        open_loop=settings.open_loop if settings.upright else None,
-    )  # fmt: skip
-    pictures = [save_figure(fig, out / PNG_FILE)]
-    strobe = plot_ceiling_strobe(
-        found, x0, controller_t, body, hip, settings, model, nc.label, nc.controller,
-        None if world.nominal else world,
-    )  # fmt: skip
-    if strobe is not None:
-        pictures.append(save_figure(strobe, out / STROBE_FILE))
-
+def _print(
+    args: argparse.Namespace, settings: CeilingSettings, nc: NamedController, study: CeilingStudy
+) -> None:
+    s = study.summary
+    files = ", ".join(str(p) for p in study.files)
     if args.json:
         print(
-            to_json(
-                json_ready(
-                    {"summary": summary, "files": [str(npz), str(js)] + [str(p) for p in pictures]}
-                ),
-                indent=None,
-            )
+            to_json(json_ready({"summary": s, "files": [str(p) for p in study.files]}), indent=None)
         )
-        return 0
-    s = summary
+        return
     print(
         f"hopper ceiling: {s['n']} failures of {nc.label} at T = {settings.horizon:g} s "
-        f"(of {pool.n - int(pool.success.sum())} among {pool.n} starts; seed {args.seed})"
+        f"(of {study.pool_failures} among {study.pool_size} starts; seed {args.seed})"
     )
     print(f"  criterion: {settings.criterion} for T = {settings.horizon:g} s")
     print(
@@ -500,14 +318,14 @@ def _study(
         )
     pool_s = s["pool"]
     print(
-        f"  implied ceiling on these {pool.n} starts: ROS@{settings.horizon:g}s >= "
+        f"  implied ceiling on these {study.pool_size} starts: ROS@{settings.horizon:g}s >= "
         f"{pool_s['ceiling_ros_estimate']:.1%} (95% [{pool_s['ceiling_ros_ci_low']:.1%}, "
         f"{pool_s['ceiling_ros_ci_high']:.1%}]; the controller: {pool_s['controller_ros']:.1%})"
     )
     print(
         f"  rollouts per start: median {s['evaluations']['median']:.0f}; "
-        f"search time {s['wall_time_s']['per_start']:.2f} s per start; this run {wall:.1f} s"
-        + (f" ({len(done)} starts resumed)" if done else "")
+        f"search time {s['wall_time_s']['per_start']:.2f} s per start; "
+        f"this run {study.wall_time:.1f} s"
+        + (f" ({study.resumed} starts resumed)" if study.resumed else "")
     )
-    print(f"wrote {npz}, {js}, " + ", ".join(str(p) for p in pictures))
-    return 0
+    print(f"wrote {files}")
