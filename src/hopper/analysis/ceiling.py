@@ -52,7 +52,7 @@ Determinism
 What it found: see the README, section "The physical ceiling: which failures can be saved at
 all", and ``docs/results/ceiling_*``.
 
-Data only: nothing here prints or writes files (:mod:`hopper.commands.ceiling` does).
+Data only: nothing here prints or writes files (:mod:`hopper.analysis.ceiling_study` does).
 """
 
 from __future__ import annotations

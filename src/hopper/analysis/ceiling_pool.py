@@ -2,37 +2,48 @@
 
 A pool is a set of drops (body angle, hip angle, states) with the controller's outcome on each
 at the study's horizon under its criterion: either the first starts of the frozen evaluation
-set (:func:`frozen_pool`, the outcomes computed by the caller) or the results of a
-``hopper evaluate --out`` directory (:func:`pool_from_evaluation`, the outcomes read back).
+set (:func:`frozen_pool`, the outcomes filled in by :func:`evaluate_pool`, which evaluates the
+controller or reads them back from its cache) or the results of a ``hopper evaluate --out``
+directory (:func:`pool_from_evaluation`, the outcomes read back).
 
 Errors are ``ValueError`` whose message says what is wrong with the evaluation directory (the
-command line prefixes the option).  Nothing here prints or writes files.
+command line prefixes the option).  Nothing here prints; the one file written is the cache
+:func:`evaluate_pool` is given.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import math
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hopper.analysis.ceiling_settings import CeilingSettings
-from hopper.analysis.ros import json_ready, states_sha256
+from hopper.analysis.ros import ProgressCallback, evaluate_controller, json_ready, states_sha256
 from hopper.evalset import EvalSet
 from hopper.initial_conditions import drop_states
-from hopper.io import read_json, read_npz
+from hopper.io import read_json, read_npz, to_json
+from hopper.named import NamedController
 from hopper.params import ModelParams
+from hopper.runner import read_record, write_record
 from hopper.starts import StartSet
 from hopper.world import FLAT, World
 
 __all__ = [
     "EVALUATION_DT",
     "FORMAT",
+    "Bars",
     "StartPool",
     "criterion_t_fall",
+    "evaluate_pool",
+    "fingerprint",
     "frozen_pool",
+    "no_bars",
     "pool_from_evaluation",
     "study_config",
 ]
@@ -41,6 +52,9 @@ __all__ = [
 EVALUATION_DT = 1e-4
 #: Format of the study's files (its configuration and progress).
 FORMAT = "hopper-ceiling-1"
+
+#: Opens a progress bar ``(desc, total)``; yields a callback taking a count, or None.
+Bars = Callable[[str, int], AbstractContextManager[ProgressCallback | None]]
 
 
 class StartPool:
@@ -226,3 +240,63 @@ def study_config(
     config["world"] = world.to_dict()
     config["plant_changes"] = plant_changes
     return config, identity
+
+
+def fingerprint(obj: Any) -> str:
+    """SHA-256 (64 hex digits) of ``obj``'s compact JSON text (the key of the evaluation cache
+    and of the study's progress file; the serialisation is fixed so existing files still
+    resume)."""
+    return hashlib.sha256(to_json(json_ready(obj), indent=None).encode()).hexdigest()
+
+
+def no_bars(desc: str, total: int) -> AbstractContextManager[ProgressCallback | None]:
+    """No progress bar: yields no callback."""
+    return contextlib.nullcontext(None)
+
+
+def evaluate_pool(
+    pool: StartPool,
+    nc: NamedController,
+    model: ModelParams,
+    horizon: float,
+    criterion: str,
+    cache: Path,
+    *,
+    world: World = FLAT,
+    threads: int = 1,
+    bars: Bars = no_bars,
+) -> None:
+    """Fill in the controller's outcomes on the pool at ``horizon`` [s] under ``criterion``.
+
+    Read from ``cache`` (``.npz``) when it holds the outcomes of the same controller, plant,
+    starts, step, horizon, criterion and world; else evaluated at dt = 1e-4 s on ``threads``
+    cores (progress on ``bars("evaluate", N)``) and written to ``cache``.
+    """
+    what = {
+        "controller": nc.describe(),
+        "model": model.to_dict(),
+        "states_sha256": states_sha256(pool.states),
+        "dt": EVALUATION_DT,
+        "horizon": horizon,
+    }
+    # Only what differs from the first studies enters the key, so their caches still match.
+    if criterion != "com":
+        what["criterion"] = criterion
+    if not world.nominal:
+        what["world"] = world.to_dict()
+    key = fingerprint(what)
+    c = read_record(cache, key, field="fingerprint")
+    if c is not None and {"t_fall", "success"} <= c.keys():
+        pool.t_fall = np.asarray(c["t_fall"], dtype=np.float64)
+        pool.success = np.asarray(c["success"], dtype=np.bool_)
+        return
+    with bars("evaluate", pool.n) as progress:
+        ev = evaluate_controller(
+            nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
+            horizons=(horizon,), threads=threads, progress=progress, criterion=criterion,
+        )  # fmt: skip
+    pool.t_fall = ev.t_fall
+    if criterion != "com":
+        pool.t_fall = np.minimum(ev.failure_time(criterion, horizon), ev.horizons[0])
+    pool.success = ev.success[0]
+    write_record(cache, key, {"t_fall": pool.t_fall, "success": ev.success[0]}, field="fingerprint")

@@ -25,11 +25,8 @@ progress to optional bars.  Nothing here prints.
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,19 +37,23 @@ from hopper.analysis.ceiling import search_ceiling
 from hopper.analysis.ceiling_pool import (
     EVALUATION_DT,
     FORMAT,
+    Bars,
     StartPool,
+    evaluate_pool,
+    fingerprint,
     frozen_pool,
+    no_bars,
     pool_from_evaluation,
     study_config,
 )
 from hopper.analysis.ceiling_results import StartResult, select_failures, summarise, write_results
 from hopper.analysis.ceiling_settings import CeilingSettings
-from hopper.analysis.ros import ProgressCallback, evaluate_controller, json_ready, states_sha256
+from hopper.analysis.ros import json_ready
 from hopper.evalset import load_eval_set
-from hopper.io import provenance, to_json
+from hopper.io import provenance
 from hopper.named import NamedController
 from hopper.params import ModelParams
-from hopper.runner import ItemStore, KeyMismatchError, read_record, write_record
+from hopper.runner import ItemStore, KeyMismatchError
 from hopper.world import FLAT, World
 
 __all__ = [
@@ -72,11 +73,10 @@ __all__ = [
     "ProgressFileError",
     "StudyError",
     "StudyWarning",
-    "evaluate_pool",
-    "fingerprint",
     "load_progress",
     "run_study",
     "save_progress",
+    "summary_lines",
 ]
 
 PROGRESS_FILE = "ceiling.progress.json"
@@ -85,9 +85,6 @@ NPZ_FILE = "ceiling.npz"
 JSON_FILE = "ceiling.json"
 PNG_FILE = "ceiling.png"
 STROBE_FILE = "ceiling_strobe.png"
-
-#: Opens a progress bar ``(desc, total)``; yields a callback taking a count, or None.
-Bars = Callable[[str, int], AbstractContextManager[ProgressCallback | None]]
 
 
 class StudyError(ValueError):
@@ -148,16 +145,6 @@ class CeilingStudy:
     wall_time: float
 
 
-def fingerprint(obj: Any) -> str:
-    """SHA-256 (64 hex digits) of ``obj``'s compact JSON text (the key of the cache and the
-    progress file; the serialisation is fixed so existing files still resume)."""
-    return hashlib.sha256(to_json(json_ready(obj), indent=None).encode()).hexdigest()
-
-
-def _no_bar(desc: str, total: int) -> AbstractContextManager[ProgressCallback | None]:
-    return contextlib.nullcontext(None)
-
-
 # --------------------------------------------------------------------------- the pool
 
 
@@ -187,54 +174,6 @@ def _load_pool(
     if not 1 <= n <= es.n:
         raise PoolSizeError(f"must lie in [1, {es.n}]")
     return frozen_pool(es, n)
-
-
-def evaluate_pool(
-    pool: StartPool,
-    nc: NamedController,
-    model: ModelParams,
-    horizon: float,
-    criterion: str,
-    cache: Path,
-    *,
-    world: World = FLAT,
-    threads: int = 1,
-    bars: Bars = _no_bar,
-) -> None:
-    """Fill in the controller's outcomes on the pool at ``horizon`` [s] under ``criterion``.
-
-    Read from ``cache`` (``.npz``) when it holds the outcomes of the same controller, plant,
-    starts, step, horizon, criterion and world; else evaluated at dt = 1e-4 s on ``threads``
-    cores (progress on ``bars("evaluate", N)``) and written to ``cache``.
-    """
-    what = {
-        "controller": nc.describe(),
-        "model": model.to_dict(),
-        "states_sha256": states_sha256(pool.states),
-        "dt": EVALUATION_DT,
-        "horizon": horizon,
-    }
-    # Only what differs from the first studies enters the key, so their caches still match.
-    if criterion != "com":
-        what["criterion"] = criterion
-    if not world.nominal:
-        what["world"] = world.to_dict()
-    key = fingerprint(what)
-    c = read_record(cache, key, field="fingerprint")
-    if c is not None and {"t_fall", "success"} <= c.keys():
-        pool.t_fall = np.asarray(c["t_fall"], dtype=np.float64)
-        pool.success = np.asarray(c["success"], dtype=np.bool_)
-        return
-    with bars("evaluate", pool.n) as progress:
-        ev = evaluate_controller(
-            nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
-            horizons=(horizon,), threads=threads, progress=progress, criterion=criterion,
-        )  # fmt: skip
-    pool.t_fall = ev.t_fall
-    if criterion != "com":
-        pool.t_fall = np.minimum(ev.failure_time(criterion, horizon), ev.horizons[0])
-    pool.success = ev.success[0]
-    write_record(cache, key, {"t_fall": pool.t_fall, "success": ev.success[0]}, field="fingerprint")
 
 
 # --------------------------------------------------------------------------- progress file
@@ -285,7 +224,7 @@ def run_study(
     workers: int = 1,
     concurrent: int = 8,
     fresh: bool = False,
-    bars: Bars = _no_bar,
+    bars: Bars = no_bars,
     warn: Callable[[StudyWarning], object] | None = None,
 ) -> CeilingStudy:
     """Study ``n`` failures of ``nc`` drawn with ``seed`` and write the files into ``out``.
@@ -315,11 +254,8 @@ def run_study(
         raise NoFailuresError(f"has no failure among the {pool.n} starts")
     index = select_failures(pool.success, n, rng)
     if index.size < n:
-        say(
-            FewFailuresWarning(
-                f"only {index.size} failures among the {pool.n} starts; studying all of them"
-            )
-        )
+        few = f"only {index.size} failures among the {pool.n} starts; studying all of them"
+        say(FewFailuresWarning(few))
     x0 = pool.states[index]
     config, identity = study_config(
         pool, index, settings, seed=seed, n_requested=n, controller=nc.describe(),
@@ -406,3 +342,46 @@ def _write_pictures(
     if strobe is not None:
         pictures.append(save_figure(strobe, out / STROBE_FILE))
     return pictures
+
+
+def summary_lines(
+    study: CeilingStudy, settings: CeilingSettings, *, label: str, seed: int
+) -> list[str]:
+    """The study in a few lines of text for a terminal (the summary's headline numbers)."""
+    s = study.summary
+    lines = [
+        f"hopper ceiling: {s['n']} failures of {label} at T = {settings.horizon:g} s "
+        f"(of {study.pool_failures} among {study.pool_size} starts; seed {seed})",
+        f"  criterion: {settings.criterion} for T = {settings.horizon:g} s",
+        f"  saved (a schedule meets it at dt {settings.dt_confirm:g} s): {s['saved']} "
+        f"({s['saved_fraction']:.1%}, 95% [{s['saved_ci_low']:.1%}, {s['saved_ci_high']:.1%}]); "
+        f"at dt {settings.dt_search:g} s: {s['saved_at_dt_search']}",
+    ]
+    ns = s["not_saved_best_t_fall"]
+    if s["not_saved"]:
+        lines.append(
+            f"  nothing found: {s['not_saved']} (best t_f median {ns['median']:.2f} s, "
+            f"range {ns['min']:.2f}-{ns['max']:.2f} s)"
+        )
+    else:
+        lines.append("  nothing found: 0")
+    lines.append(f"  saved with the body clear of the ground: {s['saved_body_clear']}")
+    e = s["saved_end_state"]
+    if e is not None:
+        lines.append(
+            f"  saved schedules at T: median |x_com_dot| {e['median_abs_com_x_velocity']:.2f} m/s, "
+            f"median |phi| {e['median_abs_body_angle']:.2f} rad; body above hip in "
+            f"{e['body_above_hip']}, |x_com_dot| < 1 m/s in {e['com_x_velocity_below_1']}"
+        )
+    pool = s["pool"]
+    resumed = f" ({study.resumed} starts resumed)" if study.resumed else ""
+    lines += [
+        f"  implied ceiling on these {study.pool_size} starts: ROS@{settings.horizon:g}s >= "
+        f"{pool['ceiling_ros_estimate']:.1%} (95% [{pool['ceiling_ros_ci_low']:.1%}, "
+        f"{pool['ceiling_ros_ci_high']:.1%}]; the controller: {pool['controller_ros']:.1%})",
+        f"  rollouts per start: median {s['evaluations']['median']:.0f}; "
+        f"search time {s['wall_time_s']['per_start']:.2f} s per start; "
+        f"this run {study.wall_time:.1f} s{resumed}",
+        "wrote " + ", ".join(str(p) for p in study.files),
+    ]
+    return lines

@@ -8,17 +8,11 @@ zero-order hold, searched at ``--dt-search``, counted only if it also survives a
 ``--dt-confirm``).  Reports the fraction saved ("the controller could do better") and, for the
 rest, the best time to fall reached ("nothing was found").
 
-``--success`` names the criterion of metric.md §2, both for the controller's failures and for
-the schedules: ``com`` (the default), ``clear`` (an open-loop schedule over the horizon that
-keeps the COM, the hip and the body's far end above the ground), or ``upright`` (an open-loop
-schedule over the first ``--open-loop`` seconds, then the controller itself to T, which must
-keep ``clear`` and end upright and nearly still through the last second: open loop alone cannot
-hold a state upright).
-
-Writes under ``--out`` the results (``ceiling.npz``, ``ceiling.json``), the pictures
-(``ceiling.png``, ``ceiling_strobe.png``) and the progress of the run
-(:mod:`hopper.analysis.ceiling_study`); the same command run again continues where a killed run
-stopped, with the same results.
+``--success`` names the criterion of metric.md §2 for the failures and the schedules: ``com``
+(default), ``clear`` or ``upright`` (open loop for ``--open-loop`` seconds, then the controller
+to T; :mod:`hopper.analysis.ceiling_settings`).  Writes under ``--out`` the results, pictures
+and progress of :mod:`hopper.analysis.ceiling_study`; run again, the command continues where a
+killed run stopped, with the same results.
 """
 
 from __future__ import annotations
@@ -27,18 +21,8 @@ import argparse
 import math
 from pathlib import Path
 
+from hopper.analysis import ceiling_study as cs
 from hopper.analysis.ceiling import CeilingSettings
-from hopper.analysis.ceiling_study import (
-    CeilingStudy,
-    EvaluationDirError,
-    EvaluationDirWarning,
-    FrozenSetError,
-    NoFailuresError,
-    PoolSizeError,
-    StudyError,
-    StudyWarning,
-    run_study,
-)
 from hopper.analysis.ros import json_ready
 from hopper.commands.common import (
     CLIError,
@@ -245,87 +229,39 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / f"ceiling_{nc.label.replace(':', '_')}"
     check_output_dir("--out", out)
 
-    def say(w: StudyWarning) -> None:
-        warn(f"--evaluation {w}" if isinstance(w, EvaluationDirWarning) else str(w))
+    def say(w: cs.StudyWarning) -> None:
+        warn(f"--evaluation {w}" if isinstance(w, cs.EvaluationDirWarning) else str(w))
 
     # One run at a time in an output directory: a second gets an error, not mixed progress.
     with output_lock("--out", out):
         try:
-            study = run_study(
+            study = cs.run_study(
                 nc, settings, model, out, n=args.n, seed=args.seed, preset=args.preset,
                 plant_changes=dict(param_changes_from_args(args)), world=world,
                 evaluation=args.evaluation, pool_size=args.pool, workers=args.workers,
                 concurrent=args.concurrent, fresh=args.fresh, warn=say,
                 bars=lambda desc, total: progress_bar(total, enabled=not args.json, desc=desc),
             )  # fmt: skip
-        except StudyError as exc:
-            option, value = _option_of(exc, args, nc, out)
-            raise CLIError(option, value, str(exc)) from None
-    _print(args, settings, nc, study)
+        except cs.StudyError as exc:
+            raise CLIError(*_option_of(exc, args, nc, out), str(exc)) from None
+    if args.json:
+        doc = {"summary": study.summary, "files": [str(p) for p in study.files]}
+        print(to_json(json_ready(doc), indent=None))
+    else:
+        print("\n".join(cs.summary_lines(study, settings, label=nc.label, seed=args.seed)))
     return 0
 
 
 def _option_of(
-    exc: StudyError, args: argparse.Namespace, nc: NamedController, out: Path
+    exc: cs.StudyError, args: argparse.Namespace, nc: NamedController, out: Path
 ) -> tuple[str, object]:
     """The option (and its value) a study's error is about."""
-    if isinstance(exc, EvaluationDirError):
+    if isinstance(exc, cs.EvaluationDirError):
         return "--evaluation", args.evaluation
-    if isinstance(exc, FrozenSetError):
+    if isinstance(exc, cs.FrozenSetError):
         return "--pool", "(frozen evaluation set)"
-    if isinstance(exc, PoolSizeError):
+    if isinstance(exc, cs.PoolSizeError):
         return "--pool", args.pool
-    if isinstance(exc, NoFailuresError):
+    if isinstance(exc, cs.NoFailuresError):
         return "--controller", nc.label
-    return "--out", out  # ProgressFileError
-
-
-def _print(
-    args: argparse.Namespace, settings: CeilingSettings, nc: NamedController, study: CeilingStudy
-) -> None:
-    s = study.summary
-    files = ", ".join(str(p) for p in study.files)
-    if args.json:
-        print(
-            to_json(json_ready({"summary": s, "files": [str(p) for p in study.files]}), indent=None)
-        )
-        return
-    print(
-        f"hopper ceiling: {s['n']} failures of {nc.label} at T = {settings.horizon:g} s "
-        f"(of {study.pool_failures} among {study.pool_size} starts; seed {args.seed})"
-    )
-    print(f"  criterion: {settings.criterion} for T = {settings.horizon:g} s")
-    print(
-        f"  saved (a schedule meets it at dt {settings.dt_confirm:g} s): {s['saved']} "
-        f"({s['saved_fraction']:.1%}, 95% [{s['saved_ci_low']:.1%}, {s['saved_ci_high']:.1%}]); "
-        f"at dt {settings.dt_search:g} s: {s['saved_at_dt_search']}"
-    )
-    ns = s["not_saved_best_t_fall"]
-    if s["not_saved"]:
-        print(
-            f"  nothing found: {s['not_saved']} (best t_f median {ns['median']:.2f} s, "
-            f"range {ns['min']:.2f}-{ns['max']:.2f} s)"
-        )
-    else:
-        print("  nothing found: 0")
-    print(f"  saved with the body clear of the ground: {s['saved_body_clear']}")
-    e = s["saved_end_state"]
-    if e is not None:
-        print(
-            f"  saved schedules at T: median |x_com_dot| {e['median_abs_com_x_velocity']:.2f} m/s, "
-            f"median |phi| {e['median_abs_body_angle']:.2f} rad; body above hip in "
-            f"{e['body_above_hip']}, |x_com_dot| < 1 m/s in {e['com_x_velocity_below_1']}"
-        )
-    pool_s = s["pool"]
-    print(
-        f"  implied ceiling on these {study.pool_size} starts: ROS@{settings.horizon:g}s >= "
-        f"{pool_s['ceiling_ros_estimate']:.1%} (95% [{pool_s['ceiling_ros_ci_low']:.1%}, "
-        f"{pool_s['ceiling_ros_ci_high']:.1%}]; the controller: {pool_s['controller_ros']:.1%})"
-    )
-    print(
-        f"  rollouts per start: median {s['evaluations']['median']:.0f}; "
-        f"search time {s['wall_time_s']['per_start']:.2f} s per start; "
-        f"this run {study.wall_time:.1f} s"
-        + (f" ({study.resumed} starts resumed)" if study.resumed else "")
-    )
-    print(f"wrote {files}")
+    return "--out", out  # cs.ProgressFileError
