@@ -238,3 +238,47 @@ def test_task_checks_its_inputs(starts: np.ndarray) -> None:
     assert not task.starts.flags.writeable
     assert task.with_horizon(1.0).base_key() == task.base_key()
     assert Task(starts[:4], 0.5).base_key() != task.base_key()
+
+
+# --- the integrator of the objective ------------------------------------------------------------
+
+
+def test_rk4_objective_records_no_integrator_keys() -> None:
+    # The default's description (and Task.base_key) is what it was before the option existed.
+    assert set(ObjectiveConfig().to_dict()) == {"dt", "shaped", "reward", "model", "network"}
+    d = ObjectiveConfig(integrator="adaptive", rtol=1e-8).to_dict()
+    assert (d["integrator"], d["rtol"], d["atol"]) == ("adaptive", 1e-8, 1e-9)
+    with pytest.raises(ValueError, match="integrator='euler'; allowed: rk4, adaptive"):
+        ObjectiveConfig(integrator="euler")
+    with pytest.raises(ValueError, match="rtol=0"):
+        ObjectiveConfig(integrator="adaptive", rtol=0)
+
+
+def test_adaptive_objective_is_closer_to_a_fine_reference_than_rk4(
+    starts: np.ndarray, population: np.ndarray
+) -> None:
+    # The paper's network evaluated at every stage: R at T = 1 s (touchdown and stance) of the
+    # adaptive objective against RK4 at dt = 1e-6 s, beside RK4 at the training step 5e-4 s.
+    W = population[:3]
+    T = 1.0
+    fine = reward_matrix(Task(starts, T, ObjectiveConfig(dt=1e-6)), W)
+    rk4 = reward_matrix(Task(starts, T, ObjectiveConfig(dt=5e-4)), W)
+    adaptive = reward_matrix(Task(starts, T, ObjectiveConfig(integrator="adaptive")), W)
+    err_adaptive = float(np.max(np.abs(adaptive - fine)))
+    err_rk4 = float(np.max(np.abs(rk4 - fine)))
+    assert err_adaptive < 1e-4
+    assert err_adaptive < err_rk4
+
+
+def test_adaptive_objective_is_bit_identical_on_every_backend(
+    starts: np.ndarray, population: np.ndarray
+) -> None:
+    from hopper.evaluate import ProcessPoolBackend, SerialBackend
+    from hopper.evaluate.backends import ThreadBackend
+
+    task = Task(starts, 0.8, ObjectiveConfig(integrator="adaptive"))
+    ref = SerialBackend().evaluate_matrix(task, population)
+    with ThreadBackend(2) as threads:
+        np.testing.assert_array_equal(threads.evaluate_matrix(task, population), ref)
+    with ProcessPoolBackend(2) as pool:
+        np.testing.assert_array_equal(pool.evaluate_matrix(task, population), ref)

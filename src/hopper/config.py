@@ -133,6 +133,12 @@ class ObjectiveSection:
 
     n_starts: int = _f(50, doc="training starts |X0| (the paper: 50-100)", min=1)
     dt: float = _f(5e-4, doc="RK4 step of the training simulations", unit="s", min_exclusive=0.0)
+    integrator: str = _f(
+        "rk4", doc="integrator of the training simulations (adaptive: dt is its grid)",
+        choices=("rk4", "adaptive"),
+    )  # fmt: skip
+    rtol: float = _f(1e-7, doc="adaptive integrator: relative tolerance", min_exclusive=0.0)
+    atol: float = _f(1e-9, doc="adaptive integrator: absolute tolerance", min_exclusive=0.0)
     shaped: bool = _f(True, doc="shaped reward (paper §3) instead of plain min(t_f, T)")
     gamma: float = _f(0.05, doc="shaping weight", min=0.0)
     d_height: float = _f(2.0, doc="desired COM height", unit="m")

@@ -53,7 +53,10 @@ class ObjectiveConfig:
 
     Attributes
     ----------
-    dt : RK4 step [s].
+    dt : RK4 step [s] (under ``adaptive``, only the grid of the horizon).
+    integrator : ``"rk4"`` (fixed step ``dt``, the default) or ``"adaptive"`` (the
+        event-locating Dormand-Prince 5(4) of :mod:`hopper.adaptive`, to ``rtol``/``atol``).
+    rtol, atol : the adaptive integrator's tolerances (unused under ``rk4``).
     shaped : the shaped reward of paper §3 (True) or the plain ``min(t_f, T)`` (False).
     reward : shaping parameters (gamma, d_height [m], d_hvel [m/s]); unused when plain.
     model : plant parameters.
@@ -61,6 +64,9 @@ class ObjectiveConfig:
     """
 
     dt: float = 5e-4
+    integrator: str = "rk4"
+    rtol: float = 1e-7
+    atol: float = 1e-9
     shaped: bool = True
     reward: RewardParams = field(default_factory=RewardParams)
     model: ModelParams = field(default_factory=ModelParams)
@@ -71,10 +77,27 @@ class ObjectiveConfig:
             raise ValueError(f"dt={self.dt!r} must be a positive finite number of seconds")
         if not isinstance(self.shaped, bool):
             raise ValueError(f"shaped={self.shaped!r} must be a bool")
+        if self.integrator not in ("rk4", "adaptive"):
+            raise ValueError(f"integrator={self.integrator!r}; allowed: rk4, adaptive")
+        for name in ("rtol", "atol"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}={v!r} must be a positive finite number")
+
+    def simulator_options(self) -> dict[str, Any]:
+        """The integrator's keywords of :func:`hopper.integrate.simulate` (none under rk4)."""
+        if self.integrator == "rk4":
+            return {}
+        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
 
     def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"dt": self.dt}
+        # Recorded only when it is not the default, so that keys (Task.base_key) and records of
+        # rk4 objectives stay as they were.
+        if self.integrator != "rk4":
+            d.update(integrator=self.integrator, rtol=self.rtol, atol=self.atol)
         return {
-            "dt": self.dt,
+            **d,
             "shaped": self.shaped,
             "reward": self.reward.to_dict(),
             "model": self.model.to_dict(),
@@ -194,6 +217,7 @@ def reward_matrix(
         reward=cfg.reward,
         weight_index=widx,
         threads=threads,
+        **cfg.simulator_options(),
     )
     per_start = res.reward_shaped if cfg.shaped else res.reward_plain
     return np.asarray(per_start, dtype=np.float64).reshape(P, n)

@@ -276,6 +276,9 @@ class Trainer:
         self.model = cfg.model_params()
         self.objective = ObjectiveConfig(
             dt=cfg.objective.dt,
+            integrator=cfg.objective.integrator,
+            rtol=cfg.objective.rtol,
+            atol=cfg.objective.atol,
             shaped=cfg.objective.shaped,
             reward=cfg.objective.reward(),
             model=self.model,
