@@ -133,6 +133,29 @@ def test_command_writes_the_four_files(tmp_path: Path, capsys: pytest.CaptureFix
     assert "<table>" in (out / "robustness.html").read_text()
 
 
+def test_the_suite_runs_under_the_adaptive_integrator(tmp_path: Path) -> None:
+    # The same evaluation as evaluate_controller with the same integrator keywords, bit for bit,
+    # and the integrator and its settings recorded in the configuration.
+    out = tmp_path / "rob"
+    argv = ["robustness", "--controller", "learned", "--n", "8", "--horizon", "1",
+            "--integrator", "adaptive", "--rtol", "1e-6", "--workers", "1",
+            "--conditions", "nominal", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    assert doc["config"]["integrator"] == "adaptive"
+    assert doc["config"]["adaptive"] == {"rtol": 1e-6}
+    ref = evaluate_controller(
+        resolve_controller("learned", None), load_eval_set().states[:8], dt=5e-4,
+        horizons=(1.0,), threads=1, integrator="adaptive", rtol=1e-6,
+    )  # fmt: skip
+    got = doc["results"]["learned"]["nominal"]["criteria"]
+    for crit in ("com", "clear", "upright"):
+        # The mean survival time tells the integrators apart (RK4 at 5e-4 s differs by 3e-4 s).
+        for key in ("successes", "rmst"):
+            assert got[crit][key] == ref.criterion_summary(crit)[key], (crit, key)
+    assert ref.numerics is not None and ref.numerics["integrator"] == "adaptive"
+
+
 @pytest.mark.parametrize(
     ("extra", "option", "text"),
     [
@@ -142,6 +165,7 @@ def test_command_writes_the_four_files(tmp_path: Path, capsys: pytest.CaptureFix
         (["--controller", "nosuch"], "--controller", "allowed"),
         (["--controller", "raibert"], "--controller", "given twice"),
         (["--dt", "0"], "--dt", "positive"),
+        (["--rtol", "1e-6"], "--rtol", "applies to --integrator adaptive only"),
     ],
 )
 @pytest.mark.usefixtures("no_simulation")

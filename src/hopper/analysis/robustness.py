@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -249,20 +249,23 @@ def run_suite(
     progress: Callable[[Condition, Evaluation], object] | None = None,
     *,
     simulator: Simulator | None = None,
+    integrator: Mapping[str, Any] | None = None,
 ) -> list[tuple[Condition, Evaluation]]:
     """Evaluate ``controller`` on each condition from the first ``n`` frozen starts.
 
     Each evaluation is :func:`hopper.analysis.ros.evaluate_controller` at the one horizon
     ``horizon`` [s] with RK4 step ``dt`` [s] under the ``com`` criterion (``clear`` and
     ``upright`` are measured too); ``progress`` is called with each condition and its
-    evaluation as it finishes.
+    evaluation as it finishes.  ``integrator``: the integrator keywords of
+    :func:`evaluate_controller` (``integrator="adaptive"``, ``rtol``, ``atol``, ``max_step``;
+    default RK4 at ``dt``).
     """
     out = []
     for cond in conditions:
         plant = cond.plant()
         ev = evaluate_controller(
             controller, suite_starts(plant, n), model=plant, world=cond.world, dt=dt,
-            horizons=(horizon,), threads=threads, simulator=simulator,
+            horizons=(horizon,), threads=threads, simulator=simulator, **(integrator or {}),
         )  # fmt: skip
         out.append((cond, ev))
         if progress is not None:

@@ -12,7 +12,7 @@ controllers of several measurements side by side.  Nothing prints.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -39,13 +39,17 @@ def measure_robustness(
     workers: int,
     starts: dict[str, Any],
     progress: Callable[[str, Condition, Evaluation], object] | None = None,
+    integrator: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The JSON-ready document of every controller on every condition.
 
     From the first ``n`` frozen starts (``starts``: their description), at horizon ``horizon``
     [s] with RK4 step ``dt`` [s] on ``workers`` cores (0: all); ``progress`` is called with the
-    controller's label, the condition and its evaluation as each finishes.
+    controller's label, the condition and its evaluation as each finishes.  ``integrator``:
+    the integrator keywords of :func:`hopper.analysis.robustness.run_suite` (default RK4).
     """
+    numerics = dict(integrator or {})
+    name = numerics.get("integrator", "rk4")
     t0 = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}
 
@@ -60,7 +64,10 @@ def measure_robustness(
         return report
 
     for nc in controllers:
-        run_suite(nc.controller, conditions, n, horizon, dt, workers, reporter(nc.label))
+        run_suite(
+            nc.controller, conditions, n, horizon, dt, workers, reporter(nc.label),
+            integrator=numerics,
+        )  # fmt: skip
     wall = time.perf_counter() - t0
     prov = provenance()
     doc = {
@@ -70,7 +77,12 @@ def measure_robustness(
             "n": n,
             "horizon": horizon,
             "dt": dt,
-            "integrator": "rk4",
+            "integrator": name,
+            **(
+                {"adaptive": {k: v for k, v in numerics.items() if k != "integrator"}}
+                if name != "rk4"
+                else {}
+            ),
             "threads": workers,
             "criteria": list(CRITERIA),
             "confidence": 0.95,

@@ -36,7 +36,12 @@ from hopper.commands.common import (
     output_lock,
     positive_float,
 )
-from hopper.commands.options import check_numerics, controller_from_spec
+from hopper.commands.options import (
+    add_integrator_options,
+    check_numerics,
+    controller_from_spec,
+    integrator_options,
+)
 from hopper.evalset import EVAL_SET_SIZE, frozen_starts
 from hopper.integrate import CRITERIA
 from hopper.io import read_json
@@ -65,6 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )  # fmt: skip
     p.add_argument("--horizon", type=float, default=20.0, help="horizon T [s] (default 20)")
     p.add_argument("--dt", type=float, default=5e-4, help="RK4 step [s] (default 5e-4)")
+    add_integrator_options(p)
     add_workers_option(p)
     p.add_argument(
         "--conditions", default=None, metavar="NAME,NAME,...",
@@ -183,8 +189,9 @@ def _measure(
         _progress_line(done, total, label, cond, ev, t0)
 
     doc = measure_robustness(
-        controllers, conditions, args.n, horizon, args.dt, args.workers, starts, progress
-    )
+        controllers, conditions, args.n, horizon, args.dt, args.workers, starts, progress,
+        integrator=integrator_options(args),
+    )  # fmt: skip
     write_robustness(doc, out)
     wall = doc["config"]["wall_time_s"]
     print(f"hopper robustness: {total} evaluations in {wall:.0f} s ({wall / 60:.1f} min)")
