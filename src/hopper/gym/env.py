@@ -68,7 +68,7 @@ from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
 from hopper.controllers.ranges import centre_half
 from hopper.gym.randomize import EpisodeWorld, Randomization
 from hopper.hold import hold_step
-from hopper.initial_conditions import drop_states, sample_angles
+from hopper.initial_conditions import HIP_ANGLE_RANGE, drop_states, sample_angles
 from hopper.integrate import (
     CAUSE_NAMES,
     CAUSE_NONE,
@@ -151,6 +151,10 @@ class HopperEnvConfig:
     randomize : a new plant, terrain and push for every episode (domain randomisation), drawn
         from the episode's generator around the base plant and ``world``'s terrain; ``None``:
         off.
+    hard_starts : share of the drawn starts (not pinned by reset options) whose body angle is
+        drawn uniformly from ``hard_start_angle <= |phi| <= pi`` instead of the paper's whole
+        range: a curriculum towards the drops near upside down (0: the paper's distribution).
+    hard_start_angle : the least ``|phi|`` [rad] of those starts.
     """
 
     control_dt: float = field(default=1e-3, metadata={"unit": "s"})
@@ -174,6 +178,8 @@ class HopperEnvConfig:
     success: SuccessParams = field(default_factory=SuccessParams)
     world: World = FLAT
     randomize: Randomization | None = None
+    hard_starts: float = field(default=0.0, metadata={"unit": "1", "doc": "curriculum share"})
+    hard_start_angle: float = field(default=1.5, metadata={"unit": "rad"})
 
     @classmethod
     def from_options(cls, *, reward: RewardParams | None = None, **options: Any) -> HopperEnvConfig:
@@ -202,6 +208,12 @@ class HopperEnvConfig:
                 raise ValueError("adaptive settings apply to integrator='adaptive' only")
         if self.terminate_on not in STOP_ON:
             raise ValueError(f"terminate_on={self.terminate_on!r}; allowed: {', '.join(STOP_ON)}")
+        h = self.hard_starts
+        if not (isinstance(h, int | float) and 0.0 <= h <= 1.0):
+            raise ValueError(f"hard_starts={h!r} must be a share in [0, 1]")
+        a = self.hard_start_angle
+        if not (isinstance(a, int | float) and 0.0 <= a < math.pi):
+            raise ValueError(f"hard_start_angle={a!r} must lie in [0, pi) rad")
         b = self.upright_bonus
         if not (isinstance(b, int | float) and math.isfinite(b) and b >= 0):
             raise ValueError(f"upright_bonus={b!r} must be a finite number >= 0")
@@ -300,6 +312,8 @@ class HopperEnvConfig:
             "success": self.success.to_dict(),
             "world": self.world.to_dict(),
             "randomize": None if self.randomize is None else self.randomize.to_dict(),
+            "hard_starts": self.hard_starts,
+            "hard_start_angle": self.hard_start_angle,
             "observation": list(OBSERVATION_NAMES),
         }
 
@@ -355,6 +369,16 @@ def draw_episode(
         if episode.terrain is None and config.world.terrain is not None:
             episode = dataclasses.replace(episode, terrain=config.world.terrain)
         model = episode.model
+    if config.hard_starts > 0.0 and not options and rng.random() < config.hard_starts:
+        # The curriculum's start: |phi| uniform on [hard_start_angle, pi], either sign, and the
+        # hip angle from the paper's range (§5.3).  Drawn only when the share is positive, so
+        # the paper's distribution consumes the generator exactly as before.
+        lo = config.hard_start_angle
+        magnitude = rng.uniform(lo, math.pi)
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        alpha = float(rng.uniform(HIP_ANGLE_RANGE[0], HIP_ANGLE_RANGE[1]))
+        phi = sign * float(magnitude)
+        return drop_states(phi, alpha, model), phi, alpha, episode
     x0, phi, alpha = start_from_options(options, rng, model)
     return x0, phi, alpha, episode
 

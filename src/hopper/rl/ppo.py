@@ -159,6 +159,13 @@ class PPOSettings:
     dr_push_dv: float = field(
         default=1.0, metadata={"unit": "m/s", "doc": "push |dv| ~ U[0, dr_push_dv] at U[1, 4] s"}
     )
+    hard_starts: float = field(
+        default=0.0,
+        metadata={"doc": "share of episodes dropped with |phi| >= hard_start_angle (curriculum)"},
+    )
+    hard_start_angle: float = field(
+        default=1.5, metadata={"unit": "rad", "doc": "least |phi| of the curriculum's drops"}
+    )
     bc_starts: int = field(default=2000, metadata={"doc": "drops demonstrated for 'raibert'"})
     bc_epochs: int = field(default=30, metadata={"doc": "epochs of behaviour cloning"})
 
@@ -296,6 +303,8 @@ def _env_config(settings: PPOSettings) -> Any:
         terminate_on=settings.terminate_on,
         upright_bonus=settings.upright_bonus,
         randomize=randomization(settings),
+        hard_starts=settings.hard_starts,
+        hard_start_angle=settings.hard_start_angle,
     )
 
 
