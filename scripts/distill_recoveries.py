@@ -20,6 +20,8 @@ folded back into one feedback policy of the same architecture:
 5. ``evaluate``: the student and ``learned`` on the first ``--n-eval`` frozen starts at
    ``--eval-dt`` (``upright``, ``clear`` and ``com`` at 20 s, Wilson intervals, paired
    McNemar tables), and the student on the training failures.
+6. ``fragility``: the saved schedules replayed with Gaussian noise of each ``--noise`` level
+   on their normalised actions: how exactly a policy would have to reproduce them.
 
 Every stage writes its outputs into ``--out`` and is skipped when they exist (delete a file to
 redo its stage); ``config.json`` records the configuration and seeds.  Progress on stderr.
@@ -43,6 +45,7 @@ import numpy as np
 from hopper.analysis.ceiling import (
     CeilingSettings,
     StartResult,
+    actions_to_controls,
     controls_to_actions,
     rollout,
     search_ceiling,
@@ -444,6 +447,47 @@ def stage_evaluate(
     return report
 
 
+# --------------------------------------------------------------------------- 6. fragility
+
+
+def stage_fragility(
+    args: argparse.Namespace,
+    out: Path,
+    learned: MlpController,
+    starts: dict[str, Any],
+    found: list[StartResult],
+) -> dict[str, Any]:
+    """How many saved schedules still end upright with Gaussian noise on their actions."""
+    path = out / "fragility.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    settings = ceiling_settings(args)
+    saved = np.flatnonzero([r.saved for r in found])
+    X0 = starts["states"][starts["failures"][saved]]
+    A = controls_to_actions(np.stack([found[i].controls for i in saved]), settings)
+    rng = np.random.default_rng(args.seed + 5)
+    rows = []
+    for sigma in args.noise:
+        noisy = np.clip(A + sigma * rng.standard_normal(A.shape), -1.0, 1.0)
+        res = rollout(
+            X0, actions_to_controls(noisy, settings), settings=settings, dt=1e-4,
+            controller=learned, threads=args.threads,
+        )  # fmt: skip
+        rows.append({"sigma": sigma, "upright": int(res.success.sum()), "of": int(saved.size)})
+        log(
+            f"fragility: noise {sigma:g} on the actions: {rows[-1]['upright']}/{saved.size} upright"
+        )
+    report = {
+        "what": "saved schedules replayed at dt 1e-4 s with N(0, sigma^2) added to every "
+        "normalised action of every hold (then clipped to [-1, 1]), learned after 2 s; "
+        "upright at 20 s",
+        "seed": args.seed + 5,
+        "rows": rows,
+    }
+    write_json(path, report)
+    return report
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -468,6 +512,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-eval", type=int, default=2000, help="first frozen starts evaluated")
     p.add_argument("--eval-dt", type=float, default=1e-4, help="RK4 step of the evaluation")
     p.add_argument(
+        "--noise", type=float, nargs="*", default=[0.002, 0.005, 0.01, 0.02, 0.1],
+        help="noise levels of the fragility check (normalised actions)",
+    )  # fmt: skip
+    p.add_argument(
         "--learned-eval", default=None, metavar="DIR",
         help="cache of learned's evaluation (shared by runs on the same frozen starts)",
     )  # fmt: skip
@@ -477,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
-    local = ("stop_after", "n_eval", "eval_dt", "learned_eval")
+    local = ("stop_after", "n_eval", "eval_dt", "learned_eval", "noise")
     cfg = {k: v for k, v in vars(args).items() if k not in local}
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
@@ -507,6 +555,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stop_after == "train":
         return 0
     report = stage_evaluate(args, out, learned, student, starts)
+    report["fragility"] = stage_fragility(args, out, learned, starts, found)
     print(to_json(json_ready(report)))
     return 0
 
