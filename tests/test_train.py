@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -46,13 +47,27 @@ def _records(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
 
 
-def _without_clock(rec: dict) -> dict:
-    out = {}
-    for k, v in rec.items():
-        if k in CLOCK_KEYS:
-            continue
-        out[k] = _without_clock(v) if isinstance(v, dict) else v
-    return out
+def _without_clock(rec: Any) -> Any:
+    if isinstance(rec, dict):
+        return {k: _without_clock(v) for k, v in rec.items() if k not in CLOCK_KEYS}
+    if isinstance(rec, list):
+        return [_without_clock(v) for v in rec]
+    return rec
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    """Two run directories hold the same training: weights to the bit, the log line for line
+    and the report's results, all but the clock."""
+    for name in ("best.npz", "learned.npz", "pretrained.npz"):
+        wa, _, _ = load_weights(a / name)
+        wb, _, _ = load_weights(b / name)
+        assert np.array_equal(wa, wb), name
+    ra = [_without_clock(r) for r in _records(a / "log.jsonl")]
+    rb = [_without_clock(r) for r in _records(b / "log.jsonl")]
+    assert ra == rb
+    ja = json.loads((a / "report.json").read_text())
+    jb = json.loads((b / "report.json").read_text())
+    assert ja["results"] == jb["results"]
 
 
 def _latest(out: Path) -> dict | None:
@@ -199,17 +214,8 @@ def test_resume_after_kill_and_ctrl_c_equals_uninterrupted(tmp_path: Path) -> No
     # 3. Resumed to the end, in this process.
     assert main([*base, "--resume", "--backend", "serial", "--out", str(b)]) == 0
 
-    for name in ("best.npz", "learned.npz", "pretrained.npz"):
-        wa, _, _ = load_weights(a / name)
-        wb, _, _ = load_weights(b / name)
-        assert np.array_equal(wa, wb), name
-    # The whole log, line for line, but for the clock.
-    ra = [_without_clock(r) for r in _records(a / "log.jsonl")]
-    rb = [_without_clock(r) for r in _records(b / "log.jsonl")]
-    assert ra == rb
-    ja = json.loads((a / "report.json").read_text())
-    jb = json.loads((b / "report.json").read_text())
-    assert ja["results"] == jb["results"]
+    # Weights, the whole log line for line and the results, but for the clock.
+    assert_same_run(a, b)
 
 
 def test_budget_skips_the_remaining_stages(tmp_path: Path) -> None:
@@ -341,13 +347,4 @@ def test_workers_and_the_dask_backend_give_the_bits_of_one_worker(
     assert f"backend {backend} ({workers} workers)" in err
     run = json.loads((out / "config.json").read_text())["config"]["run"]
     assert (run["backend"], run["workers"]) == (backend, int(workers))
-    for name in ("pretrained.npz", "best.npz", "learned.npz"):
-        wa, _, _ = load_weights(one_worker / name)
-        wb, _, _ = load_weights(out / name)
-        assert np.array_equal(wa, wb), name
-    ra = [_without_clock(r) for r in _records(one_worker / "log.jsonl")]
-    rb = [_without_clock(r) for r in _records(out / "log.jsonl")]
-    assert ra == rb
-    ja = json.loads((one_worker / "report.json").read_text())
-    jb = json.loads((out / "report.json").read_text())
-    assert ja["results"] == jb["results"]
+    assert_same_run(one_worker, out)

@@ -17,6 +17,7 @@ from hopper.evaluate.backends import SerialBackend
 from hopper.optim import make_optimizer
 from hopper.train import Trainer, TrainingInterrupted, plan_stages
 from hopper.weights import load_weights
+from test_train import _records, _without_clock, assert_same_run
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = str(ROOT / "configs" / "smoke.toml")
@@ -59,23 +60,10 @@ METHODS: dict[str, tuple[list[str], str, int, dict[str, Any]]] = {
         {"max_iterations": 3},
     ),
 }
-CLOCK_KEYS = {"wall_seconds", "stage_seconds", "seconds"}
 
 
 def _config(method: str, *extra: str) -> TrainConfig:
     return load_config(SMOKE, [*TINY, f"schedule.method={method}", *METHODS[method][0], *extra])
-
-
-def _records(path: Path) -> list[dict[str, Any]]:
-    return [json.loads(line) for line in path.read_text().splitlines()]
-
-
-def _without_clock(rec: Any) -> Any:
-    if isinstance(rec, dict):
-        return {k: _without_clock(v) for k, v in rec.items() if k not in CLOCK_KEYS}
-    if isinstance(rec, list):
-        return [_without_clock(v) for v in rec]
-    return rec
 
 
 class Recorder(SerialBackend):
@@ -187,16 +175,9 @@ def test_cma_es_resume_after_ctrl_c_equals_uninterrupted(tmp_path: Path) -> None
     assert not (b / "report.json").exists()
     Trainer(cfg, b, backend=Recorder()).run(resume=True)
 
-    for name in ("best.npz", "learned.npz", "pretrained.npz"):
-        wa, _, _ = load_weights(a / name)
-        wb, _, _ = load_weights(b / name)
-        assert np.array_equal(wa, wb), name
-    ra = [_without_clock(r) for r in _records(a / "log.jsonl")]
-    rb = [_without_clock(r) for r in _records(b / "log.jsonl")]
-    assert ra == rb
+    assert_same_run(a, b)
     ja = json.loads((a / "report.json").read_text())
     jb = json.loads((b / "report.json").read_text())
-    assert ja["results"] == jb["results"]
     assert _without_clock(ja["training"]) == _without_clock(jb["training"])
 
 

@@ -418,13 +418,6 @@ class HopperBatch:
         self._max_steps = config.max_steps
         self._widx = np.arange(self.n, dtype=np.int64)
         self._centre, self._half = config._centre_half()
-        # The integrator's keywords of every control step's simulation (none under rk4, so the
-        # default steps exactly as before).
-        self._integrator: dict[str, Any] = (
-            {"integrator": "adaptive", "adaptive": config.adaptive_settings}
-            if config.integrator == "adaptive"
-            else {}
-        )
         self.states = np.zeros((self.n, N_STATE))
         self.steps = np.zeros(self.n, dtype=np.int64)
         self.done = np.ones(self.n, dtype=np.bool_)
@@ -578,7 +571,8 @@ class HopperBatch:
             upright_horizons=(cfg.control_dt,),
             success=cfg.success,
             stop_on=cfg.terminate_on,
-            **self._integrator,
+            integrator=cfg.integrator,
+            adaptive=cfg.adaptive,
         )
         fell = res.fell
         steps = self.steps[sel] + 1
