@@ -4,6 +4,8 @@
 * energy drift without damping over 5 s is below fixed-step RK4's at dt = 1e-4 (model.md §9);
 * order of the step (5) and of the dense output (4) on a smooth stretch;
 * a foot grazing the ground (in and out between two samples of one step) is found;
+* the autonomous Raibert phase sliding on r_dot = 0 is integrated as Filippov's sliding motion
+  (few switches, and the fall time of fixed-step RK4 as its step goes to zero);
 * batch = loop of singles bit for bit, on any thread count;
 * the cap on steps and the minimum step end only their own rows, with their causes;
 * the reference values of model.md §10 under the adaptive integrator.
@@ -18,6 +20,7 @@ import pytest
 
 from hopper.adaptive import (
     EV_GROUND,
+    EV_RDOT,
     MD_COMP,
     N_AUG,
     N_MD,
@@ -30,6 +33,7 @@ from hopper.adaptive import (
     run_adaptive,
 )
 from hopper.controllers import RaibertController, ZeroController
+from hopper.evalset import frozen_starts
 from hopper.initial_conditions import drop_states
 from hopper.integrate import (
     CAUSE_COM_BELOW_GROUND,
@@ -160,6 +164,39 @@ def test_grazing_foot_is_found() -> None:
     # Without the contact the foot would have stayed in flight: the first step that saw it
     # would have sampled it above ground at both its ends.
     assert out["steps"][0] < 200
+
+
+def test_raibert_phase_slides_on_r_dot_zero() -> None:
+    """Falling starts of the frozen set whose leg, on its stop in stance, rests at r_dot = 0
+    while the hip torque jumps between COMPRESSION and OTHER: both phases push r_dot back onto
+    zero, a sliding mode.  Integrated as Filippov's convex combination it takes a few dozen
+    switches (chattering at the 1e-4 s dwell took thousands), and its fall time is the limit of
+    fixed-step RK4, which chatters at its own step: within 1e-5 s of RK4 at dt = 1e-6, closer
+    than RK4 at dt = 1e-4 comes."""
+    X = frozen_starts().first(130).states[[35, 129]]
+    c = RaibertController()
+    for x in X:
+        _, ids, out = _events_log(x, c, 1.0)
+        assert 0 < np.count_nonzero(ids == EV_RDOT) < 100
+        fine = simulate(x, c, horizon=1.0, dt=1e-6)
+        coarse = simulate(x, c, horizon=1.0, dt=1e-4)
+        assert fine.fell
+        err = abs(float(out["t_fall"][0]) - fine.t_fall)
+        assert err < 1e-5
+        assert err < abs(coarse.t_fall - fine.t_fall)
+
+
+def _events_log(x0: np.ndarray, controller, horizon: float):  # type: ignore[no-untyped-def]
+    """As :func:`_events` at the default settings, with room for thousands of switches."""
+    out = run_adaptive(
+        np.atleast_2d(x0), controller, controller.weights_array(), np.zeros(1, np.int64),
+        ModelParams().to_array()[None, :], np.zeros(1, np.int64), period=0.0, horizon=horizon,
+        reward=np.array([0.05, 2.0, 0.0]), watch=np.array([0.5, 1.0]), windows=[horizon],
+        window=1.0, stop_clear=False, record_dt=1e-3, n_rec=0, threads=1,
+        settings=AdaptiveSettings(), n_events=20000,
+    )  # fmt: skip
+    ids = out["event_id"][0]
+    return out["event_time"][0], ids[ids >= 0], out
 
 
 def _starts() -> np.ndarray:

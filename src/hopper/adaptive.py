@@ -24,12 +24,19 @@ step smears each switch into a first-order error; here every switch is an *event
   Gauss-Legendre quadrature (order 6, beyond the dense output's 4), at the same interior points
   where the events are checked.
 
+A located switch cuts its step back to the switch on the step's own dense output (rescaled to
+the shorter step) instead of retaking it: the branches were held over the whole step, so the
+dense output up to the switch is the solution of the one smooth field in force there.
+
 Sliding and chattering: a switch needs its function to pass a dead band of ten times the error
 tolerance (so that numerical noise about a surface the motion rests on, such as the leg on its
-stop in flight, is no switch), and a switch that reverses within 1e-7 s (a sliding mode, e.g.
-the autonomous Raibert phase on ``r_dot = 0`` while the hip torque jumps between phases, or a
-foot chattering on the ground) is held for ``dwell`` seconds (default 1e-4 s, the RK4 step)
-before it may switch back, so such stretches cost steps at that rate instead of hanging.
+stop in flight, is no switch).  The autonomous Raibert phase on ``r_dot = 0`` is a sliding
+surface where the hip torque jumps between COMPRESSION and THRUST/OTHER and both sides push
+``r_dot`` back onto zero: there the motion follows Filippov's convex combination of the two
+fields that keeps ``r_dot`` constant (:func:`_sliding_field`), until either side stops pushing
+onto the surface.  Any other switch that reverses within 1e-7 s (a foot chattering on the
+ground) is held for ``dwell`` seconds (default 1e-4 s, the RK4 step) before it may switch back,
+so such stretches cost steps at that rate instead of hanging.
 
 Error control: Hairer's RMS norm with weights ``atol + rtol max(|x|, |x_new|)`` over the 12
 states, step factor ``0.9 err^(-1/5)`` in ``[0.2, 5]`` (no growth right after a rejection),
@@ -148,7 +155,8 @@ MD_RSHORT = 5  # r < r_s0 (autonomous Raibert phase)
 MD_KTH = 6  # theta's wrap count: the controller reads theta - 2 pi k
 MD_KPHI = 7  # phi's wrap count
 MD_PHASE = 8  # state-machine mode (KIND_RAIBERT_SM)
-N_MD = 9
+MD_SLIDE = 9  # sliding on r_dot = 0 between the autonomous Raibert phases (Filippov)
+N_MD = 10
 
 TWO_PI = 2.0 * math.pi
 #: Largest angle handed to a controller, so that its wrap to [-pi, pi) is the identity.
@@ -210,7 +218,7 @@ class AdaptiveSettings:
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _phase(kind: int, md: np.ndarray) -> int:
     """Raibert phase on the held branches (model.md §5)."""
     if kind == KIND_RAIBERT_SM:
@@ -224,16 +232,16 @@ def _phase(kind: int, md: np.ndarray) -> int:
     return OTHER
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _unwrapped(angle: float, k: int) -> float:
     """``angle - 2 pi k`` kept inside ``[-pi, pi)`` (the held side of the wrap)."""
     v = angle - TWO_PI * k
     return min(max(v, -math.pi), _PI_BELOW)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
-    """Controls ``(u0, u1)`` on the held branches; ``xc`` (12,) is scratch."""
+    """Controls ``(u0, u1)`` on the held branches; ``xc[:12]`` is scratch."""
     if held:
         return hu[0], hu[1]
     if kind == KIND_RAIBERT or kind == KIND_RAIBERT_SM or kind == KIND_NETWORK or kind == KIND_MLP:
@@ -247,17 +255,70 @@ def _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
     return control(kind, x, 0, gains, w, netspec, n_hidden, p)
 
 
-@njit(cache=True)
-def _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, out):  # type: ignore[no-untyped-def]
-    """``d/dt`` of the states on the held branches (the reward, state 12, is integrated on the
-    dense output: its rate is left 0 here)."""
+@njit(cache=True, inline="always")
+def _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, at_limits):  # type: ignore[no-untyped-def]
+    """``d/dt`` of the states on the held branches; ``at_limits``: the actuator stops at its
+    limits whatever the lock says (the two sides of a sliding mode, which share one lock)."""
     u0, u1 = _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
     a_dot = 0.0 if md[MD_LOCK] != 0 else u1
+    if at_limits and (
+        (x[10] >= p[P_A_MAX] and a_dot > 0.0) or (x[10] <= p[P_A_MIN] and a_dot < 0.0)
+    ):
+        a_dot = 0.0
     gap = x[1] - ground_height(x[0], p)
     state_derivative_in(
         x, u0, a_dot, gap, md[MD_CONTACT] != 0, md[MD_PUSH] != 0, md[MD_COMP] != 0, p, out
     )
     out[12] = 0.0
+
+
+@njit(cache=True)
+def _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_c, out_t):  # type: ignore[no-untyped-def]
+    """The fields on both sides of the surface ``r_dot = 0``: COMPRESSION (``r_dot < 0``) into
+    ``out_c``, THRUST or OTHER (``r_dot >= 0``) into ``out_t``; returns their ``r_ddot``."""
+    rdn = md[MD_RDN]
+    md[MD_RDN] = 1
+    _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_c, True)
+    md[MD_RDN] = 0
+    _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_t, True)
+    md[MD_RDN] = rdn
+    return out_c[9], out_t[9]
+
+
+@njit(cache=True)
+def _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
+    """``r_ddot`` on the COMPRESSION and the THRUST/OTHER side of ``r_dot = 0`` at ``x``
+    (``xc`` (38,) is scratch)."""
+    return _slide_sides(
+        x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, xc[12:25], xc[25:38]
+    )
+
+
+@njit(cache=True)
+def _sliding_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out):  # type: ignore[no-untyped-def]
+    """Filippov's field on the surface ``r_dot = 0`` (Filippov 1988, ch. 2; the convex
+    combination of the two sides that keeps the motion on the surface)."""
+    tmp = xc[12:25]
+    s_c, s_t = _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, tmp)
+    den = s_c - s_t
+    if den > 0.0:
+        lam = min(max(s_c / den, 0.0), 1.0)
+    else:
+        lam = 0.0 if s_c <= 0.0 else 1.0
+    for j in range(12):
+        out[j] = (1.0 - lam) * out[j] + lam * tmp[j]
+    # On the surface r_dot is invariant: its rate is zero by construction.
+    out[9] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, out):  # type: ignore[no-untyped-def]
+    """``d/dt`` of the states on the held branches (the reward, state 12, is integrated on the
+    dense output: its rate is left 0 here); ``xc`` (38,) is scratch."""
+    if md[MD_SLIDE] != 0:
+        _sliding_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out)
+    else:
+        _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, False)
 
 
 @njit(cache=True)
@@ -309,7 +370,7 @@ def _dense_coefficients(K, Q):  # type: ignore[no-untyped-def]
             Q[j, m] = v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _interpolate(x, h, Q, s, out):  # type: ignore[no-untyped-def]
     """Dense output at ``t + s h`` (``0 <= s <= 1``) into ``out``."""
     for j in range(x.shape[0]):
@@ -358,6 +419,7 @@ def _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  
     md[MD_KPHI] = int(math.floor((x[3] + math.pi) / TWO_PI))
     md[MD_PHASE] = autonomous_phase(x, p)
     md[MD_LOCK] = 0
+    md[MD_SLIDE] = 0
     _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
 
 
@@ -375,6 +437,7 @@ def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
         else:
             md[MD_CONTACT] = 0
             md[MD_PHASE] = FLIGHT
+            md[MD_SLIDE] = 0
     elif e == EV_PUSH:
         md[MD_PUSH] = 1 - md[MD_PUSH]
     elif e == EV_STOP:
@@ -389,7 +452,18 @@ def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
         if kind == KIND_RAIBERT_SM:
             md[MD_PHASE] = THRUST
         else:
-            md[MD_RDN] = 1 - md[MD_RDN]
+            s_c, s_t = _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
+            if md[MD_SLIDE] != 0:
+                # Leaving the surface to the side whose field stopped pushing onto it.
+                md[MD_SLIDE] = 0
+                md[MD_RDN] = 1 if s_c < -s_t else 0
+            elif s_c > 0.0 and s_t < 0.0:
+                # Both sides push onto r_dot = 0: the motion slides on it (Filippov) instead of
+                # chattering between the phases.
+                md[MD_SLIDE] = 1
+                md[MD_RDN] = 0
+            else:
+                md[MD_RDN] = 1 - md[MD_RDN]
             md[MD_RSHORT] = 1 if x[4] < p[P_rs0] else 0
     elif e == EV_RLEN:
         if kind == KIND_RAIBERT_SM:
@@ -405,6 +479,13 @@ def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
             _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
     else:
         _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
+    if e != EV_RDOT and md[MD_SLIDE] != 0 and md[MD_CONTACT] != 0:
+        # Another branch switched under a sliding motion: it slides on only while both sides
+        # still push onto the surface.
+        s_c, s_t = _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
+        if not (s_c > 0.0 and s_t < 0.0):
+            md[MD_SLIDE] = 0
+            md[MD_RDN] = 1 if s_c < -s_t else 0
 
 
 @njit(cache=True)
@@ -601,8 +682,13 @@ def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, w
     g[EV_RDOT] = 1.0
     g[EV_RLEN] = 1.0
     if contact and (kind == KIND_RAIBERT_SM or (kind == KIND_RAIBERT and not held)):
-        if kind == KIND_RAIBERT:
+        if kind == KIND_RAIBERT and md[MD_SLIDE] != 0:
+            # Sliding: it ends where either side stops pushing onto the surface.
+            s_c, s_t = _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
+            g[EV_RDOT] = min(s_c, -s_t)
+        elif kind == KIND_RAIBERT:
             g[EV_RDOT] = -x[9] if md[MD_RDN] != 0 else x[9]
+        if kind == KIND_RAIBERT:
             if md[MD_RDN] == 0:
                 g[EV_RLEN] = p[P_rs0] - x[4] if md[MD_RSHORT] != 0 else x[4] - p[P_rs0]
         elif md[MD_PHASE] == COMPRESSION:
@@ -728,7 +814,7 @@ def _adaptive_one(
     xi = np.empty(n)
     err = np.empty(n)
     k1 = np.empty(n)
-    xc = np.empty(12)
+    xc = np.empty(38)
     K = np.empty((7, n))
     Q = np.empty((n, 4))
     md = np.zeros(N_MD, dtype=np.int64)
@@ -748,6 +834,10 @@ def _adaptive_one(
     dwell_until = np.full(N_EV, -math.inf)
     band = np.zeros(N_EV)
     wu = np.zeros(2, dtype=np.int64)
+    # g0 is the previous step's g1 when nothing but the state's advance changed in between
+    # (same state, branches and watched windows): one evaluation of the events saved per step.
+    wu_prev = np.full(2, -1, dtype=np.int64)
+    g_carried = False
     hu = np.zeros(2)
     held = period > 0.0
     n_rec = traj.shape[0]
@@ -806,7 +896,14 @@ def _adaptive_one(
             if t < dwell_until[e]:
                 band[e] = math.inf
                 t_stop = min(t_stop, dwell_until[e])
-        _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g0)
+        if g_carried and wu[0] == wu_prev[0] and wu[1] == wu_prev[1]:
+            for e in range(N_EV):
+                g0[e] = g1[e]
+        else:
+            _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g0)
+        wu_prev[0] = wu[0]
+        wu_prev[1] = wu[1]
+        g_carried = False
         # A switch already past at the start (not the one just made here): make it now.
         changed = False
         for _ in range(N_SWITCH):
@@ -859,26 +956,38 @@ def _adaptive_one(
         forced = False
         quad = 0.0
         cl_samples = math.inf
+        cl_end = math.inf
         tol_s = 0.0
+        # After a switch is located, the step is cut back to it on its own dense output rather
+        # than retaken: the branches were held over the whole step, so the dense output on
+        # [t, t_switch] is the solution of the one smooth field in force there.
+        cut = False
         while True:
-            if n_att >= max_steps:
-                cause = _CAUSE_MAX_STEPS
-                ended = True
-                break
-            n_att += 1
-            dp_step(x, k1, h_try, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K, xs,
-                    xn, err, xc)  # fmt: skip
-            nfev += 6
+            if cut:
+                _interpolate(x, h_try, Q, 1.0, xn)
+            else:
+                if n_att >= max_steps:
+                    cause = _CAUSE_MAX_STEPS
+                    ended = True
+                    break
+                n_att += 1
+                dp_step(x, k1, h_try, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K,
+                        xs, xn, err, xc)  # fmt: skip
+                # A sliding field evaluates both sides of its surface.
+                nfev += 12 if md[MD_SLIDE] != 0 else 6
             finite = True
             e2 = 0.0
             for j in range(12):
+                if cut:
+                    break
                 v = xn[j]
                 if not (math.isfinite(v) and math.isfinite(K[6, j])):
                     finite = False
                     break
                 q = err[j] / (atol + rtol * max(abs(x[j]), abs(v)))
                 e2 += q * q
-            en = math.sqrt(e2 / 12.0) if finite else math.inf
+            if not cut:
+                en = math.sqrt(e2 / 12.0) if finite else math.inf
             if not en <= 1.0:
                 fac = 0.2 if not finite else max(0.2, 0.9 * en**-0.2)
                 h = h_try * fac
@@ -896,7 +1005,8 @@ def _adaptive_one(
                     landing = True
                 continue
             # Accepted by the error control: look for switches on the dense output.
-            _dense_coefficients(K, Q)
+            if not cut:
+                _dense_coefficients(K, Q)
             cl_samples = math.inf
             quad = 0.0
             for i in range(_SAMPLES.shape[0]):
@@ -906,7 +1016,8 @@ def _adaptive_one(
                                        rw, wt, wu, xc, g_tmp)  # fmt: skip
                 cl_samples = min(cl_samples, cl)
                 quad += _GAUSS_W[i] * rate
-            _events_all(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g1)
+            cl_end, _ = _events_all(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt,
+                                    wu, xc, g1)  # fmt: skip
             tol_s = ev_tol / h_try
             if forced:
                 # The restep ends on the dense output's zero of the switch after too many
@@ -928,13 +1039,24 @@ def _adaptive_one(
                 if (1.0 - s_sw) * h_try <= 10.0 * ev_tol:
                     hit = e_sw
                     break
-                # Retake the step to end on the switch (never past it).
+                # Cut the step back to end on the switch (never past it): the dense output on
+                # [0, s_sw] of the step, rescaled to the shorter step.
+                sc = s_sw
+                for j in range(n):
+                    Q[j, 1] *= sc
+                    Q[j, 2] *= sc * sc
+                    Q[j, 3] *= sc * sc * sc
                 h_try = s_sw * h_try
                 landing = False
                 target = e_sw
                 n_re += 1
                 forced = n_re > _MAX_RESTEPS
+                cut = True
                 continue
+            if cut:
+                # The cut step ends on the located switch, just past its zero.
+                hit = target
+                break
             if target >= 0 and n_re < _MAX_RESTEPS:
                 # Landed just short of the switch: secant on the step's end.
                 gt = g1[target]
@@ -993,7 +1115,6 @@ def _adaptive_one(
         for j in range(n):
             x[j] = xn[j]
             k1[j] = K[6, j]
-        _, _, cl_end, _, _, _ = observe_state(x, p, rw[0], rw[1], rw[2])
         clear_min = min(clear_min, min(cl_end, cl_samples))
         for e in range(N_EV):
             fresh[e] = 0
@@ -1036,6 +1157,8 @@ def _adaptive_one(
         if refresh:
             _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, k1)
             nfev += 1
+        else:
+            g_carried = True
         # Next step size.
         fac = 5.0 if en == 0.0 else min(5.0, max(0.2, 0.9 * en**-0.2))
         if rejected:
