@@ -26,14 +26,18 @@ from hopper.analysis.ceiling import (
     summarise,
     warm_start_actions,
 )
+from hopper.analysis.ceiling_pool import StartPool, evaluate_pool, fingerprint, study_config
 from hopper.analysis.ceiling_rollout import _violation
 from hopper.cli import main
 from hopper.controllers import HeldControls, RaibertController, ZeroController
 from hopper.initial_conditions import drop_states
 from hopper.integrate import simulate
 from hopper.io import read_json, read_npz, to_json
+from hopper.named import NamedController
 from hopper.params import ModelParams
+from hopper.starts import StartSet
 from hopper.state import PHI, PHI_DOT, X_FT_DOT
+from hopper.world import FLAT
 
 #: A small, fast search: 10 holds of 0.5 s.
 FAST = CeilingSettings(knots=10, popsize=8, max_evaluations=400)
@@ -583,3 +587,138 @@ def test_cli_no_warm_start_searches_from_zero_controls(
     )  # fmt: skip
     np.testing.assert_array_equal(np.stack([r.controls for r in found]), c["controls"])
     np.testing.assert_array_equal([r.t_fall for r in found], c["t_fall"])
+
+
+# --------------------------------------------------------------------------- the integrator
+
+
+def test_settings_take_the_adaptive_integrator_and_record_it_only_then() -> None:
+    rk4 = CeilingSettings()
+    assert rk4.simulate_options == {}
+    assert not {"integrator", "adaptive", "rtol", "atol", "max_step"} & set(rk4.to_dict())
+    s = CeilingSettings(integrator="adaptive", rtol=1e-6, max_step=0.01)
+    assert s.simulate_options == {"integrator": "adaptive", "rtol": 1e-6, "max_step": 0.01}
+    d = json.loads(to_json(s.to_dict()))
+    assert d["integrator"] == "adaptive" and d["adaptive"] == {"rtol": 1e-6, "max_step": 0.01}
+    assert CeilingSettings.from_dict(d) == s
+    with pytest.raises(ValueError, match="rtol"):
+        CeilingSettings(rtol=1e-6)  # an adaptive setting under rk4
+    with pytest.raises(ValueError, match="integrator"):
+        CeilingSettings(integrator="euler")
+    with pytest.raises(ValueError, match="atol"):
+        CeilingSettings(integrator="adaptive", atol=-1.0)
+
+
+def _adaptive_held_loop(x0: np.ndarray, schedule: np.ndarray, segment: float, **kw: object):  # type: ignore[no-untyped-def]
+    """The final state of a hold schedule (K, 2) from one start: a plain loop of one-state
+    adaptive runs, one per segment (None once the COM has fallen)."""
+    x = np.array(x0, dtype=np.float64)
+    for u in schedule:
+        r = simulate(x, HeldControls(u[None, :]), dt=1e-4, horizon=segment, **kw)  # type: ignore[arg-type]
+        if r.fell:
+            return None
+        x = r.final_state
+    return x
+
+
+def test_an_adaptive_rollout_is_a_loop_of_adaptive_segments() -> None:
+    s = CeilingSettings(knots=10, integrator="adaptive", rtol=1e-6)
+    rng = np.random.default_rng(5)
+    x0 = drop_states(np.array([0.3, -0.5]), np.array([-0.2, 0.4]))
+    U = actions_to_controls(rng.uniform(-0.3, 0.3, size=(2, s.knots, 2)), s)
+    out = rollout(x0, U, settings=s, dt=1e-4)
+    ref_rk4 = rollout(x0, U, settings=s.replace(integrator="rk4", rtol=None), dt=1e-4)
+    for i in range(2):
+        end = _adaptive_held_loop(x0[i], U[i], s.segment, integrator="adaptive", rtol=1e-6)
+        assert bool(out.survived[i]) == (end is not None)
+        if end is not None:
+            np.testing.assert_array_equal(out.final_state[i], end)
+    # The integrator reached the rollout: RK4 ends elsewhere.
+    assert not np.array_equal(out.final_state, ref_rk4.final_state)
+
+
+def _pool() -> tuple[StartPool, np.ndarray]:
+    phi, alpha = np.array([0.3, -1.2, 2.0]), np.array([-0.6, 0.4, 0.1])
+    pool = StartPool(StartSet(phi, alpha, drop_states(phi, alpha), {"source": "sampled", "n": 3}))
+    return pool, np.array([0, 2])
+
+
+def test_rk4_studies_keep_the_fingerprints_of_earlier_versions(tmp_path: Path) -> None:
+    """The integrator is no part of an RK4 study's identity or of its evaluation's cache key,
+    so the progress and caches written before it was an option still resume."""
+    pool, index = _pool()
+    nc = NamedController(RaibertController(), "raibert")
+    kw = dict(
+        seed=3, n_requested=2, controller=nc.describe(), model=ModelParams(),
+        preset="tedrake", world=FLAT, plant_changes={},
+    )  # fmt: skip
+    config, identity = study_config(pool, index, FAST, **kw)  # type: ignore[arg-type]
+    # Written by the versions before the integrator was a setting.
+    assert fingerprint(identity) == (
+        "730caf434221947f82cc87ac6544d4c19dd4c15b08695486ab0f53d33c320755"
+    )
+    assert config["integrator"] == "rk4" and "adaptive" not in config
+    adaptive = FAST.replace(integrator="adaptive", rtol=1e-6)
+    config_a, identity_a = study_config(pool, index, adaptive, **kw)  # type: ignore[arg-type]
+    assert fingerprint(identity_a) != fingerprint(identity)
+    assert config_a["integrator"] == "adaptive" and config_a["adaptive"] == {"rtol": 1e-6}
+
+    # An evaluation cache under the key those versions wrote is trusted as it is ...
+    cache = tmp_path / "ceiling.evaluation.npz"
+    old_key = "4109076d2b7e2ae3c03e6e06a86909c3b5d9fa8161ec413b92f55abab34c0e02"
+    marked = np.array([1.5, 2.5, 3.5])
+    np.savez(cache, t_fall=marked, success=np.zeros(3, bool), fingerprint=np.array(old_key))
+    evaluate_pool(pool, nc, ModelParams(), 5.0, "com", cache)
+    np.testing.assert_array_equal(pool.t_fall, marked)
+    # ... and is not the adaptive evaluation's: that one simulates.
+    evaluate_pool(pool, nc, ModelParams(), 5.0, "com", cache, integrator=adaptive.simulate_options)
+    assert not np.array_equal(pool.t_fall, marked)
+    ref = simulate(pool.states, RaibertController(), integrator="adaptive", rtol=1e-6)
+    np.testing.assert_array_equal(pool.t_fall, ref.t_fall)
+
+
+def test_cli_adaptive_searches_and_records_its_settings(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rk4, ad = tmp_path / "rk4", tmp_path / "adaptive"
+    assert main(_small(rk4)) == 0
+    capsys.readouterr()
+    doc_rk4 = read_json(rk4 / "ceiling.json")["config"]
+    assert doc_rk4["integrator"] == "rk4" and "adaptive" not in doc_rk4
+    assert "integrator" not in doc_rk4["settings"]
+
+    argv = _small(ad, "--integrator", "adaptive", "--rtol", "1e-6")
+    assert main(argv) == 0
+    capsys.readouterr()
+    doc = read_json(ad / "ceiling.json")["config"]
+    assert doc["integrator"] == "adaptive" and doc["adaptive"] == {"rtol": 1e-6}
+    settings = CeilingSettings.from_dict(doc["settings"])
+    assert settings.simulate_options == {"integrator": "adaptive", "rtol": 1e-6}
+    # The controller's outcomes on the pool are the adaptive simulator's.
+    from hopper.evalset import load_eval_set
+
+    states = load_eval_set().states[:24]
+    ref = simulate(states, RaibertController(), integrator="adaptive", rtol=1e-6)
+    cache = read_npz(ad / "ceiling.evaluation.npz")
+    np.testing.assert_array_equal(cache["success"], ~ref.fell)
+    # Every saved schedule keeps the COM up under the adaptive integrator.
+    data = read_npz(ad / "ceiling.npz")
+    for i, saved in enumerate(data["saved"]):
+        end = _adaptive_held_loop(
+            states[int(data["index"][i])], data["controls"][i], settings.segment,
+            integrator="adaptive", rtol=1e-6,
+        )  # fmt: skip
+        assert bool(saved) == (end is not None)
+
+    # The RK4 run's progress is another study's: the adaptive run refuses to mix into it.
+    assert main(_small(rk4, "--integrator", "adaptive")) == 2
+    assert capsys.readouterr().err.startswith("hopper ceiling: error: --out")
+
+
+def test_cli_adaptive_settings_need_the_adaptive_integrator(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(_small(tmp_path, "--rtol", "1e-6")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hopper ceiling: error: --rtol 1e-06") and "adaptive" in err
+    assert not (tmp_path / "ceiling.json").exists()

@@ -280,6 +280,8 @@ def test_strobe_command_after_a_fall(capsys: pytest.CaptureFixture[str], tmp_pat
         (["--animate", "a.gif", "--speed", "1e-4"], "--speed"),
         (["--strobe", "picture.txt"], "--strobe"),
         (["--animate", "movie.mp4"], "--animate"),
+        (["--rtol", "1e-6"], "--rtol"),
+        (["--integrator", "adaptive", "--max-step", "0"], "--max-step"),
     ],
 )
 def test_bad_options_exit_2_naming_the_option(
@@ -363,3 +365,41 @@ def test_in_range_start_gives_no_warning(capsys: pytest.CaptureFixture[str]) -> 
         assert main(["simulate", "--controller", "none", "--body-angle", str(-math.pi),
                      "--hip-angle", repr(hip), *SHORT]) == 0  # fmt: skip
         assert "warning" not in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- the integrator
+
+
+def test_adaptive_run_is_the_adaptive_simulators_and_records_its_settings(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    argv = ["simulate", "--controller", "raibert", *START, "--horizon", "1", "--dt", "2e-4",
+            "--json"]  # fmt: skip
+    rk4 = _run_json(capsys, argv)
+    assert rk4["integrator"] == "rk4" and "adaptive" not in rk4
+    out = tmp_path / "out"
+    adaptive = ["--integrator", "adaptive", "--rtol", "1e-6", "--out", str(out)]
+    obj = _run_json(capsys, [*argv, *adaptive])
+    assert obj["integrator"] == "adaptive" and obj["adaptive"] == {"rtol": 1e-6}
+    ref = simulate(drop_states(0.3, -0.6), RaibertController(), dt=2e-4, horizon=1.0,
+                   integrator="adaptive", rtol=1e-6)  # fmt: skip
+    assert obj["reward_shaped"] == float(ref.reward_shaped)
+    assert obj["reward_shaped"] != rk4["reward_shaped"]
+    numerics = read_json(out / "config.json")["numerics"]
+    assert numerics["integrator"] == "adaptive" and numerics["rtol"] == 1e-6
+    assert numerics["atol"] == 1e-9  # the default, resolved
+
+
+def test_strobe_takes_the_adaptive_integrator(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    png = tmp_path / "fall.png"
+    argv = ["strobe", "--controller", "none", *START, "--horizon", "1", "--dt", "2e-4",
+            "--out", str(png), "--integrator", "adaptive", "--atol", "1e-8"]  # fmt: skip
+    assert main(argv) == 0
+    ref = simulate(drop_states(0.3, -0.6), make_controller("none"), dt=2e-4, horizon=1.0,
+                   integrator="adaptive", atol=1e-8)  # fmt: skip
+    assert f"fell at {float(ref.t_fall):.4f} s" in capsys.readouterr().out
+    _png_ok(png)
+    assert main([*argv[:-4], "--atol", "1e-8"]) == 2
+    assert "--atol 1e-08: applies to --integrator adaptive only" in capsys.readouterr().err

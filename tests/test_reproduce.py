@@ -190,6 +190,103 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
     assert read_json(d / "report.json")["headline"]["raibert"]["n"] == 30
 
 
+# --------------------------------------------------------------------------- the integrator
+
+#: What each step's configuration held before the integrator was a setting: a default (RK4)
+#: run adds nothing to it, so the runs made then still resume.
+RK4_STEP_CONFIG = {
+    "train": {"method", "ppo"},
+    "evaluate": {"controller", "starts", "horizons", "dt", "model", "success"},
+    "dtcheck": {"controller", "starts", "first", "horizon", "dt", "model", "success"},
+    "map": {"controller", "grid", "dt", "horizon", "model", "success"},
+    "strobe": {"controllers", "start", "dt", "duration", "model"},
+    "pictures": {"after", "strobe", "animation"},
+    "report": {"after", "settings", "plan"},
+}
+
+
+def test_rk4_steps_keep_the_configurations_of_earlier_versions(smoke_run: Path) -> None:
+    from hopper.runner import config_key
+
+    stamps = sorted((smoke_run / "steps").glob("*.json"))
+    assert len(stamps) == 12
+    for path in stamps:
+        stamp = read_json(path)
+        assert set(stamp["config"]) == RK4_STEP_CONFIG[path.stem.split("-")[0]], path.name
+        assert stamp["key"] == config_key(stamp["config"])
+    settings = read_json(smoke_run / "steps" / "report.json")["config"]["settings"]
+    assert set(settings) == {"method", "budget", "seed", "n_eval", "success"}
+    assert "integrator" not in read_json(smoke_run / "report.json")["settings"]
+    # The evaluation files are as before: no integrator settings in their description.
+    meta = json.loads(str(read_npz(smoke_run / "evaluation" / "raibert.npz")["meta"][()]))
+    assert "numerics" not in meta
+    assert "--integrator" not in (smoke_run / "report.md").read_text()
+
+
+@pytest.fixture(scope="module")
+def adaptive_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("stable_baselines3")
+    d = tmp_path_factory.mktemp("reproduce") / "adaptive"
+    argv = ["reproduce", "--budget", "smoke", "--out", str(d), "--json", "--workers", "1",
+            "--n-eval", "10", "--integrator", "adaptive", "--rtol", "1e-6"]  # fmt: skip
+    assert main(argv) == 0
+    return d
+
+
+def test_adaptive_reaches_every_step_and_is_recorded(adaptive_run: Path) -> None:
+    d = adaptive_run
+    steps = {p.stem: read_json(p)["config"] for p in (d / "steps").glob("*.json")}
+    record = {"integrator": "adaptive", "adaptive": {"rtol": 1e-6}}
+    for name in ("evaluate-trained", "evaluate-raibert", "map-trained", "map-raibert", "strobe"):
+        assert {k: steps[name][k] for k in record} == record, name
+    # The dt/2 check: the same grid, the tolerances (rtol given, atol the default) 32 times
+    # tighter.
+    dt = BUDGETS["smoke"].eval_dt
+    check = steps["dtcheck-raibert"]
+    assert check["dt"] == dt and check["integrator"] == "adaptive"
+    assert check["adaptive"] == pytest.approx({"rtol": 1e-6 / 32, "atol": 1e-9 / 32})
+    assert steps["train"]["ppo"]["integrator"] == "adaptive"
+    assert steps["train"]["ppo"]["rtol"] == 1e-6
+    assert steps["report"]["settings"]["adaptive"] == {"rtol": 1e-6}
+    report = read_json(d / "report.json")
+    assert report["settings"]["integrator"] == "adaptive"
+    assert "--integrator adaptive --rtol 1e-06" in report["commands"]["evaluate"]
+    assert read_json(d / "evaluation" / "config.json")["numerics"]["rtol"] == 1e-6
+
+    # The measurements are the adaptive simulator's.
+    X = load_eval_set().states[:10]
+    res = simulate(X, RaibertController(), dt=dt, horizon=20.0, integrator="adaptive", rtol=1e-6)
+    ev = load_evaluation(d / "evaluation" / "raibert.npz")
+    np.testing.assert_array_equal(ev.t_fall, res.t_fall)
+    assert ev.numerics is not None and ev.numerics["integrator"] == "adaptive"
+    half = load_evaluation(d / "evaluation" / "raibert_dt_half.npz")
+    assert half.numerics is not None and half.numerics["rtol"] == pytest.approx(1e-6 / 32)
+    st = report["hard_recovery"]
+    from hopper.initial_conditions import drop_states
+
+    x0 = drop_states(st["body_angle"], st["hip_angle"])
+    strobe = read_npz(d / "strobe" / "raibert.npz")
+    ref = simulate(x0, RaibertController(), dt=dt, horizon=steps["strobe"]["duration"],
+                   integrator="adaptive", rtol=1e-6)  # fmt: skip
+    assert float(strobe["t_fall"]) == float(ref.t_fall)
+
+
+def test_network_training_takes_the_integrator() -> None:
+    from hopper.reproduce import network_train_config
+
+    for method in ("paper", "cma-es"):
+        rk4 = network_train_config(ReproduceSettings(method=method, budget="smoke"))
+        cfg = network_train_config(
+            ReproduceSettings(method=method, budget="smoke", integrator="adaptive", atol=1e-8)
+        )
+        assert rk4.objective.integrator == "rk4"
+        assert (cfg.objective.integrator, cfg.objective.atol) == ("adaptive", 1e-8)
+        assert cfg.objective.rtol == rk4.objective.rtol  # not given: the default
+        # Nothing else changes.
+        assert cfg.to_dict()["run"] == rk4.to_dict()["run"]
+        assert cfg.to_dict()["eval"] == rk4.to_dict()["eval"]
+
+
 # --------------------------------------------------------------------------- options
 
 
@@ -202,6 +299,8 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
         (["--n-eval", "10001"], "--n-eval 10001"),
         (["--seed", "-1"], "--seed -1"),
         (["--workers", "-2"], "--workers -2"),
+        (["--rtol", "1e-6"], "--rtol 1e-06"),
+        (["--integrator", "adaptive", "--atol", "0"], "--atol 0"),
     ],
 )
 def test_bad_options_exit_2_naming_the_option(
@@ -227,6 +326,9 @@ def test_settings_errors_name_the_field() -> None:
         ({"seed": -1}, "seed"),
         ({"n_eval": 0}, "n_eval"),
         ({"workers": -1}, "workers"),
+        ({"integrator": "euler"}, "integrator"),
+        ({"rtol": 1e-6}, "rtol"),
+        ({"integrator": "adaptive", "max_step": 0.0}, "max_step"),
     ):
         with pytest.raises(ValueError, match=f"^{name}="):
             ReproduceSettings(**kw)  # type: ignore[arg-type]

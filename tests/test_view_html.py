@@ -112,6 +112,46 @@ def test_view_reuses_recorded_drops(map_dir, capsys):
     assert "drops" not in _data(map_dir / "plain.html")["controllers"][0]
 
 
+def test_rk4_drops_keep_the_cache_key_of_earlier_versions(map_dir):
+    """The default (RK4) drops are keyed as before the integrator was an option, so drops
+    recorded then are reused; their configuration names the integrator."""
+    rep = load_replays(map_dir / "view_drops" / "learned.npz")
+    m = load_map(map_dir)
+    assert rep.config["key"] == {
+        "label": "learned",
+        "weights_sha256": m.config["controller"].get("weights_sha256"),
+        "every": 3,
+        "fps": 25.0,
+        "dt": DT,
+        "horizon": HORIZON,
+        "grid": [30, 15],
+    }
+    assert rep.config["integrator"] == "rk4" and "adaptive" not in rep.config
+
+
+def test_view_replays_drops_with_the_adaptive_integrator(map_dir, capsys):
+    out = map_dir / "adaptive.html"
+    argv = ["view", str(map_dir), "--every", "3", "--workers", "1", "--out", str(out)]
+    assert main([*argv, "--integrator", "adaptive", "--rtol", "1e-6"]) == 0
+    # The map is RK4's: the user is told the drops may end otherwise than their cells.
+    assert "rk4 integrator" in capsys.readouterr().err
+    rep = load_replays(map_dir / "adaptive_drops" / "raibert.npz")
+    assert rep.config["integrator"] == "adaptive" and rep.config["adaptive"] == {"rtol": 1e-6}
+    assert rep.config["key"]["integrator"] == "adaptive"
+    m = load_map(map_dir)
+    x0 = drop_states(m.body_angle[rep.cell_i], m.hip_angle[rep.cell_j])
+    ref = simulate(x0, RaibertController(), dt=DT, horizon=HORIZON, integrator="adaptive",
+                   rtol=1e-6)  # fmt: skip
+    np.testing.assert_array_equal(rep.t_fall, ref.t_fall)
+    rk4 = simulate(x0, RaibertController(), dt=DT, horizon=HORIZON)
+    assert not np.array_equal(rep.t_fall, rk4.t_fall)
+    # The recorded drops are not RK4's: the default run records its own.
+    before = (map_dir / "adaptive_drops" / "raibert.npz").stat().st_mtime_ns
+    assert main(argv) == 0
+    assert load_replays(map_dir / "adaptive_drops" / "raibert.npz").config["integrator"] == "rk4"
+    assert (map_dir / "adaptive_drops" / "raibert.npz").stat().st_mtime_ns != before
+
+
 @pytest.mark.parametrize(
     "argv, option",
     [
@@ -119,6 +159,8 @@ def test_view_reuses_recorded_drops(map_dir, capsys):
         (["--fps", "-1"], "--fps"),
         (["--out", "x.png"], "--out"),
         (["--weights", "learned"], "--weights"),
+        (["--rtol", "1e-6"], "--rtol"),
+        (["--no-drops", "--integrator", "adaptive"], "--integrator"),
     ],
 )
 def test_view_errors(map_dir, argv, option, capsys):

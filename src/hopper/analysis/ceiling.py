@@ -38,6 +38,12 @@ The objective and the two step sizes
     to the search result for candidates that fell at ``dt_search``.  A schedule that survives
     only at the coarse step therefore scores below one that survives at both, and CMA-ES moves
     towards schedules that survive at the reference step.
+The integrator
+    ``CeilingSettings.integrator`` (default ``rk4``) is that of every simulation: the rollouts at
+    both step sizes, the warm start and the controller's evaluation on the pool.  Under
+    ``adaptive`` the two step sizes are only the grids of the hold segments (and of pushes and
+    recorded samples), so on flat ground a confirmation repeats its search rollout bit for bit
+    (its cost is still counted as above).
 Budget
     ``max_evaluations`` counts the cost of simulations in units of one rollout at
     ``dt_search``: a confirmation costs ``dt_search / dt_confirm`` (5) of them.  The search

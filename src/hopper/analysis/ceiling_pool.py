@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
@@ -24,7 +24,14 @@ from typing import Any
 import numpy as np
 
 from hopper.analysis.ceiling_settings import CeilingSettings
-from hopper.analysis.ros import ProgressCallback, evaluate_controller, json_ready, states_sha256
+from hopper.analysis.ros import (
+    ProgressCallback,
+    evaluate_controller,
+    integrator_key,
+    integrator_record,
+    json_ready,
+    states_sha256,
+)
 from hopper.evalset import EvalSet
 from hopper.initial_conditions import drop_states
 from hopper.io import read_json, read_npz, to_json
@@ -136,13 +143,15 @@ def pool_from_evaluation(
     world: World = FLAT,
     reference_dt: float | None = None,
     warn: Callable[[str], object] | None = None,
+    integrator: str = "rk4",
 ) -> StartPool:
     """The pool and outcomes of a ``hopper evaluate --out`` directory.
 
     The directory must evaluate the controller ``label`` (with weights ``weights_sha256``) on
     ``model`` in ``world``, with ``horizon`` among its horizons and, for a ``criterion`` other
     than ``com``, the outcomes under it.  ``source["evaluation_dt"]`` is its step [s];
-    ``warn`` is called with a message if that is not ``reference_dt`` [s].
+    ``warn`` is called with a message if that is not ``reference_dt`` [s], or if its
+    integrator is not ``integrator`` (the study's).
     """
     d = Path(directory)
     try:
@@ -171,7 +180,11 @@ def pool_from_evaluation(
     rows = [i for i, h in enumerate(horizons) if math.isclose(h, horizon)]
     if not rows:
         raise ValueError(f"has horizons {horizons}; T = {horizon:g} s is needed")
-    if reference_dt is not None and warn is not None and not math.isclose(dt, reference_dt):
+    # Evaluations written before the integrator was recorded were all RK4.
+    own_integrator = str((config.get("numerics") or {}).get("integrator", "rk4"))
+    if warn is not None and own_integrator != integrator:
+        warn(f"{directory} was simulated with the {own_integrator} integrator, not {integrator}")
+    elif reference_dt is not None and warn is not None and not math.isclose(dt, reference_dt):
         warn(f"{directory} was simulated at dt {dt:g} s, not {reference_dt:g} s")
     states = drop_states(phi, alpha, model)
     source = {"evaluation": str(d), **config.get("starts", {})}
@@ -191,6 +204,8 @@ def pool_from_evaluation(
         except KeyError:
             raise ValueError(f"does not record the criterion --success {criterion}") from None
     pool.source["evaluation_dt"] = dt
+    if own_integrator != "rk4":
+        pool.source["evaluation_integrator"] = own_integrator
     return pool
 
 
@@ -214,6 +229,7 @@ def study_config(
     ``identity`` is what a run's fingerprint is taken over (the configuration without the
     world of a flat run, so those keep the fingerprints they had before the world was
     recorded, and without the plant changes, which are in ``model`` already; plus ``index``).
+    ``config`` also records the integrator (:func:`hopper.analysis.ros.integrator_record`).
     """
     config: dict[str, Any] = {
         "command": "ceiling",
@@ -239,6 +255,8 @@ def study_config(
     identity = {**config, "index": index}
     config["world"] = world.to_dict()
     config["plant_changes"] = plant_changes
+    # In the identity through the settings, which name the integrator unless it is RK4.
+    config.update(integrator_record(settings.simulate_options))
     return config, identity
 
 
@@ -265,12 +283,15 @@ def evaluate_pool(
     world: World = FLAT,
     threads: int = 1,
     bars: Bars = no_bars,
+    integrator: Mapping[str, Any] | None = None,
 ) -> None:
     """Fill in the controller's outcomes on the pool at ``horizon`` [s] under ``criterion``.
 
     Read from ``cache`` (``.npz``) when it holds the outcomes of the same controller, plant,
-    starts, step, horizon, criterion and world; else evaluated at dt = 1e-4 s on ``threads``
-    cores (progress on ``bars("evaluate", N)``) and written to ``cache``.
+    starts, step, horizon, criterion, world and integrator; else evaluated at dt = 1e-4 s
+    (with ``integrator``: the keywords ``integrator``, ``rtol``, ``atol``, ``max_step`` of
+    :func:`hopper.analysis.ros.evaluate_controller`; default RK4) on ``threads`` cores
+    (progress on ``bars("evaluate", N)``) and written to ``cache``.
     """
     what = {
         "controller": nc.describe(),
@@ -284,6 +305,7 @@ def evaluate_pool(
         what["criterion"] = criterion
     if not world.nominal:
         what["world"] = world.to_dict()
+    what.update(integrator_key(integrator))
     key = fingerprint(what)
     c = read_record(cache, key, field="fingerprint")
     if c is not None and {"t_fall", "success"} <= c.keys():
@@ -294,6 +316,7 @@ def evaluate_pool(
         ev = evaluate_controller(
             nc.controller, pool.states, model=model, world=world, dt=EVALUATION_DT,
             horizons=(horizon,), threads=threads, progress=progress, criterion=criterion,
+            **dict(integrator or {}),
         )  # fmt: skip
     pool.t_fall = ev.t_fall
     if criterion != "com":

@@ -141,8 +141,8 @@ def rollout(
     ----------
     x0 : (B, 12) initial states (one per schedule).
     schedule : (B, n_knots, 2) controls [N m, m/s] held over each segment.
-    settings : the schedule's horizon, knots, criterion and reward.
-    dt : RK4 step [s]; must divide the segment length.
+    settings : the schedule's horizon, knots, criterion, reward and integrator.
+    dt : RK4 step [s] (adaptive: the grid of the segments); must divide the segment length.
     model : the plant (default: the ``tedrake`` preset).
     threads : threads of :func:`hopper.integrate.simulate` (bit-identical for any value).
     record_every : record every k-th step into ``trajectory`` (0: nothing).
@@ -198,7 +198,7 @@ def rollout(
         res = hold_step(
             state[rows], U[rows, k], period=seg, dt=dt, threads=threads, model=model,
             world=_world_from_step(world, k * n_seg, dt), reward=settings.reward,
-            record_every=record_every, stop_on=stop_on,
+            record_every=record_every, stop_on=stop_on, **settings.simulate_options,
         )  # fmt: skip
         state[rows] = res.final_state
         shaped[rows] += res.reward_shaped
@@ -320,7 +320,7 @@ def _closed_loop_tail(
     res = simulate(
         state[rows], controller, model=model, world=world, dt=dt, horizon=tail,
         reward=settings.reward, threads=threads, record_every=watch, upright_horizons=(tail,),
-        success=sp, stop_on="clear",
+        success=sp, stop_on="clear", **settings.simulate_options,
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     state[rows] = res.final_state
@@ -393,7 +393,7 @@ def warm_start_actions(
     res = simulate(
         np.asarray(x0, dtype=np.float64), controller, model=model,
         world=_world_from_step(world, 0, dt), dt=dt, horizon=settings.span,
-        reward=settings.reward, record_every=rec,
+        reward=settings.reward, record_every=rec, **settings.simulate_options,
     )  # fmt: skip
     assert res.trajectory is not None and res.times is not None
     states = res.trajectory

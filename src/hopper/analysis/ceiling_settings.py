@@ -40,10 +40,14 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from hopper.analysis.ros import ADAPTIVE_OPTIONS, integrator_key
 from hopper.controllers import NetworkSpec, ranges
 from hopper.integrate import CRITERIA, RewardParams, SuccessParams, horizon_steps
 
-__all__ = ["CeilingSettings", "actions_to_controls", "controls_to_actions"]
+__all__ = ["INTEGRATORS", "CeilingSettings", "actions_to_controls", "controls_to_actions"]
+
+#: The integrators a study may simulate with.
+INTEGRATORS = ("rk4", "adaptive")
 
 _DEFAULT_SPEC = NetworkSpec()
 
@@ -96,6 +100,14 @@ class CeilingSettings:
         control periods.
     open_loop_knots : hold segments of the open-loop prefix under ``upright``
         (``2 * open_loop_knots`` parameters).
+    integrator : of every simulation of the study (the rollouts, the warm start, the
+        controller's evaluation on the pool): ``"rk4"`` (default, fixed steps ``dt_search``
+        and ``dt_confirm``) or ``"adaptive"`` (the event-locating Dormand-Prince 5(4) of
+        :mod:`hopper.adaptive`; the two steps are then only the grids of the segments and of
+        the recorded samples).
+    rtol, atol, max_step : the adaptive integrator's relative and absolute tolerances and its
+        largest step [s] (None: :class:`hopper.adaptive.AdaptiveSettings`' defaults); unused
+        under ``rk4``, where they must be None.
     """
 
     knots: int = field(default=25, metadata={"unit": "1"})
@@ -124,6 +136,10 @@ class CeilingSettings:
     success_criterion: str = field(default="com", metadata={"source": "metric.md §2"})
     open_loop: float = field(default=2.0, metadata={"unit": "s"})
     open_loop_knots: int = field(default=10, metadata={"unit": "1"})
+    integrator: str = "rk4"
+    rtol: float | None = field(default=None, metadata={"unit": "1"})
+    atol: float | None = field(default=None, metadata={"unit": "state units"})
+    max_step: float | None = field(default=None, metadata={"unit": "s"})
 
     def __post_init__(self) -> None:
         if self.success_criterion not in CRITERIA:
@@ -175,6 +191,21 @@ class CeilingSettings:
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
                 _fail(name, v, "(low, high), finite, low < high")
             object.__setattr__(self, name, (lo, hi))
+        if self.integrator not in INTEGRATORS:
+            _fail("integrator", self.integrator, f"one of {', '.join(INTEGRATORS)}")
+        for name in ADAPTIVE_OPTIONS:
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if self.integrator != "adaptive":
+                _fail(name, v, "None under integrator 'rk4' (an adaptive setting)")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not (math.isfinite(v) and v > 0)
+            ):
+                _fail(name, v, "a positive finite number or None")
+            object.__setattr__(self, name, float(v))
         if not isinstance(self.reward, RewardParams):
             _fail("reward", self.reward, "a hopper.integrate.RewardParams")
         if self.success_criterion != "com":
@@ -248,24 +279,45 @@ class CeilingSettings:
         """Cost of one rollout at ``dt_confirm`` in rollouts at ``dt_search``."""
         return self.dt_search / self.dt_confirm
 
+    @property
+    def simulate_options(self) -> dict[str, Any]:
+        """The integrator keywords of every :func:`hopper.integrate.simulate` call of the
+        study (none under ``rk4``, so its runs keep their bits)."""
+        if self.integrator == "rk4":
+            return {}
+        given = {k: getattr(self, k) for k in ADAPTIVE_OPTIONS if getattr(self, k) is not None}
+        return {"integrator": self.integrator, **given}
+
     def knot_times(self) -> np.ndarray:
         """``(n_knots + 1,)`` segment boundaries [s]."""
         return np.arange(self.n_knots + 1) * self.segment
 
     def to_dict(self) -> dict[str, Any]:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        """The settings as JSON-ready values.  The integrator appears only when it is not
+        ``rk4`` (as ``integrator`` and ``adaptive``, the settings given), so the studies
+        recorded before it was a setting keep their fingerprints."""
+        d = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in ("integrator", *ADAPTIVE_OPTIONS)
+        }
         d["u0_range"] = list(self.u0_range)
         d["u1_range"] = list(self.u1_range)
         d["reward"] = self.reward.to_dict()
+        d.update(integrator_key(self.simulate_options))
         return d
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> CeilingSettings:
         allowed = [f.name for f in dataclasses.fields(cls)]
+        allowed.append("adaptive")
         unknown = sorted(set(values) - set(allowed))
         if unknown:
             raise ValueError(f"CeilingSettings: unknown field(s) {unknown}; allowed: {allowed}")
         v = dict(values)
+        adaptive = v.pop("adaptive", None)
+        if isinstance(adaptive, Mapping):
+            v.update(adaptive)
         if "reward" in v and isinstance(v["reward"], Mapping):
             v["reward"] = RewardParams(**v["reward"])
         for name in ("u0_range", "u1_range"):

@@ -12,8 +12,8 @@ select_failures`), searches each of them for an open-loop schedule that saves it
 * ``ceiling.png`` (the failures on the (φ, φ − θ) plane of the Figure-3 map, saved or not) and
   ``ceiling_strobe.png`` (one saved start replayed, if any; :mod:`hopper.viz.ceiling`);
 * ``ceiling.evaluation.npz``, the controller's outcomes on the pool, keyed by the fingerprint
-  of what produced them (controller, plant, starts, dt, T, criterion, world), so a run again
-  in the same directory does not evaluate again;
+  of what produced them (controller, plant, starts, dt, T, criterion, world, integrator), so a
+  run again in the same directory does not evaluate again;
 * ``ceiling.progress.json``, each finished start recorded atomically under the fingerprint of
   the study's identity (:func:`hopper.analysis.ceiling_pool.study_config`), so the same study
   run again continues where a killed run stopped, with the same results.
@@ -48,7 +48,7 @@ from hopper.analysis.ceiling_pool import (
 )
 from hopper.analysis.ceiling_results import StartResult, select_failures, summarise, write_results
 from hopper.analysis.ceiling_settings import CeilingSettings
-from hopper.analysis.ros import json_ready
+from hopper.analysis.ros import integrator_text, json_ready
 from hopper.evalset import load_eval_set
 from hopper.io import provenance
 from hopper.named import NamedController
@@ -163,6 +163,7 @@ def _load_pool(
                 evaluation, label=nc.label, weights_sha256=nc.weights_sha256, model=model,
                 horizon=settings.horizon, criterion=settings.success_criterion, world=world,
                 reference_dt=EVALUATION_DT, warn=lambda text: warn(EvaluationDirWarning(text)),
+                integrator=settings.integrator,
             )  # fmt: skip
         except ValueError as exc:
             raise EvaluationDirError(str(exc)) from None
@@ -246,6 +247,7 @@ def run_study(
         evaluate_pool(
             pool, nc, model, settings.horizon, settings.success_criterion,
             out / EVALUATION_CACHE, world=world, threads=workers, bars=bars,
+            integrator=settings.simulate_options,
         )  # fmt: skip
 
     # One generator, in this order: the draw of the failures, then one seed per start.
@@ -357,6 +359,11 @@ def summary_lines(
         f"({s['saved_fraction']:.1%}, 95% [{s['saved_ci_low']:.1%}, {s['saved_ci_high']:.1%}]); "
         f"at dt {settings.dt_search:g} s: {s['saved_at_dt_search']}",
     ]
+    if settings.integrator != "rk4":
+        lines.append(
+            f"  simulated with {integrator_text(settings.simulate_options)}; the two dt are "
+            "the grids of the hold segments"
+        )
     ns = s["not_saved_best_t_fall"]
     if s["not_saved"]:
         lines.append(

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from hopper.analysis.ros import integrator_key, numerics_config
 from hopper.controllers import Controller
 from hopper.initial_conditions import drop_states
 from hopper.integrate import (
@@ -93,7 +94,7 @@ class Drop:
         """Scalar outcome and the settings that produced it (the ``--json`` object)."""
         r = self.result
         o = self.options
-        return {
+        out = {
             "t_fall": float(r.t_fall),
             "fell": bool(r.fell),
             "cause": CAUSE_NAMES[int(r.cause)],
@@ -113,14 +114,15 @@ class Drop:
             "world": o.world.to_dict(),
             "record_every": self.record_every,
         }
+        # The adaptive settings given (as every command's configuration records them).
+        out.update(integrator_key(dict(o.integrator)))
+        return out
 
     def numerics(self) -> dict[str, Any]:
         """The integrator and its settings."""
         kw = dict(self.options.integrator)
         if kw.get("integrator", "rk4") == "rk4":
             return {"integrator": "rk4", "dt": self.options.dt}
-        from hopper.analysis.ros import numerics_config
-
         return numerics_config(
             "adaptive", self.options.dt, kw.get("rtol"), kw.get("atol"), kw.get("max_step")
         )[0]
@@ -192,6 +194,7 @@ _SETTINGS = frozenset(
         "hip_angle",
         "dt",
         "integrator",
+        "adaptive",
         "horizon",
         "preset",
         "plant_changes",

@@ -14,7 +14,7 @@ Saved layout (``FILE.npz``, :meth:`Replays.save`):
 * ``frames`` (K, F, 5): ``x_ft`` [m], ``y_ft`` [m], ``theta`` [rad], ``phi`` [rad], ``r`` [m],
   NaN after each drop's last frame; ``n_frames`` (K,) int;
 * ``t_fall`` (K,) [s], ``fell`` (K,) bool;
-* ``config``: 0-d unicode JSON (controller, model, dt, horizon, fps, every, grid).
+* ``config``: 0-d unicode JSON (controller, model, dt, horizon, fps, every, grid, integrator).
 
 Nothing here writes unless :meth:`Replays.save` is called.
 """
@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from hopper.analysis.ros import Simulator, json_ready
+from hopper.analysis.ros import Simulator, integrator_record, json_ready
 from hopper.controllers import Controller
 from hopper.initial_conditions import drop_states
 from hopper.integrate import horizon_steps, simulate
@@ -141,12 +142,16 @@ def record_drops(
     threads: int = 0,
     simulator: Simulator | None = None,
     config: dict[str, Any] | None = None,
+    integrator: Mapping[str, Any] | None = None,
 ) -> Replays:
     """Simulate drops from ``(body_angle, hip_angle)`` (each (K,) [rad]) and keep frames.
 
     ``cells`` are the map indices ``(i, j)`` of the starts (default ``0 .. K-1`` and 0);
     ``config`` is added to the saved configuration (e.g. the controller's description).
     The frame interval is the nearest whole number of steps of ``dt`` to ``1 / fps``.
+    ``integrator``: the keywords ``integrator``, ``rtol``, ``atol``, ``max_step`` of
+    :func:`hopper.integrate.simulate` (default RK4; ``adaptive``: ``dt`` is the frames' grid),
+    recorded in the configuration (:func:`hopper.analysis.ros.integrator_record`).
     """
     model = model if model is not None else ModelParams()
     phi = np.asarray(body_angle, dtype=np.float64).ravel()
@@ -158,8 +163,9 @@ def record_drops(
     x0 = drop_states(phi, alpha, model)
     run = simulator if simulator is not None else simulate
     res = run(
-        x0, controller, model=model, dt=dt, horizon=horizon, record_every=every, threads=threads
-    )
+        x0, controller, model=model, dt=dt, horizon=horizon, record_every=every, threads=threads,
+        **dict(integrator or {}),
+    )  # fmt: skip
     assert res.trajectory is not None
     traj = res.trajectory[:, :, list(FRAME_COMPONENTS)]
     K, F = traj.shape[:2]
@@ -184,6 +190,7 @@ def record_drops(
         "fps": float(fps),
         "frame_interval": every * float(dt),
         "frame_components": list(FRAME_NAMES),
+        **integrator_record(integrator),
     }
     cfg.update(config or {})
     return Replays(

@@ -18,7 +18,7 @@ from typing import Any
 
 from hopper.analysis.pages import Block, to_html, to_markdown, write_text
 from hopper.analysis.robustness import SUITE_VERSION, Condition, run_suite, suite_description
-from hopper.analysis.ros import Evaluation, json_ready
+from hopper.analysis.ros import Evaluation, integrator_record, json_ready
 from hopper.analysis.stats import wilson_interval
 from hopper.integrate import CRITERIA
 from hopper.io import provenance, write_json
@@ -49,7 +49,6 @@ def measure_robustness(
     the integrator keywords of :func:`hopper.analysis.robustness.run_suite` (default RK4).
     """
     numerics = dict(integrator or {})
-    name = numerics.get("integrator", "rk4")
     t0 = time.perf_counter()
     results: dict[str, dict[str, Any]] = {}
 
@@ -77,12 +76,7 @@ def measure_robustness(
             "n": n,
             "horizon": horizon,
             "dt": dt,
-            "integrator": name,
-            **(
-                {"adaptive": {k: v for k, v in numerics.items() if k != "integrator"}}
-                if name != "rk4"
-                else {}
-            ),
+            **integrator_record(numerics),
             "threads": workers,
             "criteria": list(CRITERIA),
             "confidence": 0.95,

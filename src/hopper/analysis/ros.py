@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -625,6 +625,45 @@ def numerics_config(
     )
     record = {"integrator": "adaptive", "grid_dt": float(dt), **settings.to_dict()}
     return record, {"integrator": "adaptive", "adaptive": settings}
+
+
+#: The adaptive settings a command line may give (``--rtol``, ``--atol``, ``--max-step``).
+ADAPTIVE_OPTIONS = ("rtol", "atol", "max_step")
+
+
+def integrator_record(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """How an output's configuration records the integrator keywords ``options``
+    (``integrator``, ``rtol``, ``atol``, ``max_step``; None: RK4).
+
+    ``{"integrator": "rk4"}``, or ``{"integrator": "adaptive", "adaptive": {...}}`` with the
+    settings given (the others are :class:`hopper.adaptive.AdaptiveSettings`' defaults).
+    """
+    kw = dict(options or {})
+    name = str(kw.get("integrator", "rk4"))
+    if name == "rk4":
+        return {"integrator": "rk4"}
+    return {
+        "integrator": name,
+        "adaptive": {k: kw[k] for k in ADAPTIVE_OPTIONS if kw.get(k) is not None},
+    }
+
+
+def integrator_text(options: Mapping[str, Any] | None) -> str:
+    """The integrator keywords ``options`` in words: ``"RK4"`` or, e.g., ``"the adaptive
+    integrator (rtol 1e-06)"``."""
+    record = integrator_record(options)
+    if record["integrator"] == "rk4":
+        return "RK4"
+    given = ", ".join(f"{k} {v:g}" for k, v in record["adaptive"].items())
+    return f"the adaptive integrator ({given or 'default tolerances'})"
+
+
+def integrator_key(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """What the integrator adds to a cache key or a step's configuration: nothing under RK4
+    (so the keys written before the integrator was an option still match), else
+    :func:`integrator_record`."""
+    record = integrator_record(options)
+    return {} if record["integrator"] == "rk4" else record
 
 
 def compare_evaluations(a: Evaluation, b: Evaluation, horizon: float | None = None) -> PairedTable:

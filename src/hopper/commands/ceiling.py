@@ -8,6 +8,10 @@ zero-order hold, searched at ``--dt-search``, counted only if it also survives a
 ``--dt-confirm``).  Reports the fraction saved ("the controller could do better") and, for the
 rest, the best time to fall reached ("nothing was found").
 
+``--integrator adaptive`` (``--rtol``, ``--atol``, ``--max-step``) simulates the evaluation,
+the searches and the confirmations with the event-locating adaptive integrator; the two steps
+are then only the grids of the hold segments.
+
 ``--success`` names the criterion of metric.md §2 for the failures and the schedules: ``com``
 (default), ``clear`` or ``upright`` (open loop for ``--open-loop`` seconds, then the controller
 to T; :mod:`hopper.analysis.ceiling_settings`).  Writes under ``--out`` the results, pictures
@@ -38,7 +42,12 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.commands.options import named_controller, progress_bar
+from hopper.commands.options import (
+    add_integrator_options,
+    integrator_options,
+    named_controller,
+    progress_bar,
+)
 from hopper.evalset import EVAL_SET_SIZE
 from hopper.integrate import SuccessParams
 from hopper.io import to_json
@@ -93,6 +102,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="RK4 step a schedule must also survive at to count [s] "
         f"(default: {_DEFAULTS.dt_confirm:g})",
     )  # fmt: skip
+    add_integrator_options(p)
     add_success_option(p)
     p.add_argument(
         "--horizon", type=float, default=_DEFAULTS.horizon, metavar="T",
@@ -186,6 +196,7 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
             f"must be at most --horizon - {SuccessParams().window:g} s "
             "(the upright window lies after the handover)",
         )  # fmt: skip
+    integrator = integrator_options(args)
     if upright:
         segment = args.open_loop / args.open_loop_knots
         where = f"{args.open_loop:g} s / --open-loop-knots and --horizon - --open-loop"
@@ -198,7 +209,7 @@ def _settings_from_args(args: argparse.Namespace) -> CeilingSettings:
             max_evaluations=args.evals_per_start, sigma0=args.sigma0, dt_search=args.dt_search,
             dt_confirm=args.dt_confirm, body_clear=args.body_clear, recovered=args.recovered,
             warm_start=not args.no_warm_start, success_criterion=args.success,
-            open_loop=args.open_loop, open_loop_knots=args.open_loop_knots,
+            open_loop=args.open_loop, open_loop_knots=args.open_loop_knots, **integrator,
         )  # fmt: skip
     except ValueError as exc:
         option = "--dt-confirm" if "dt_confirm" in str(exc) else "--dt-search"

@@ -27,6 +27,7 @@ from hopper.commands.common import (
     output_lock,
     refuse_world_options,
 )
+from hopper.commands.options import add_integrator_options, integrator_options
 
 DEFAULT_OUT = "out/reproduce"
 
@@ -124,6 +125,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="simulator threads and training workers (default 0: every core)",
     )  # fmt: skip
     add_success_option(p)
+    add_integrator_options(p)
+    for action in p._actions:
+        if action.dest == "integrator":
+            action.help = (
+                "rk4 (default: the budget's steps, the training configurations' own "
+                "integrator) or adaptive: the event-locating Dormand-Prince 5(4) for the "
+                "training (objective.integrator / ppo.integrator, with --rtol and --atol) and "
+                "every measurement (also --max-step); the dt/2 check then tightens the "
+                "tolerances 32 times"
+            )
+        elif action.dest == "max_step":
+            action.help = (
+                "adaptive: largest step [s] of the measurements (default 0.05; the training "
+                "configurations have no such key and keep 0.05)"
+            )
     add_disturbance_options(p, supported=False)
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=run)
@@ -148,6 +164,7 @@ def _settings(args: argparse.Namespace) -> Any:
         )
     if args.workers < 0:
         raise CLIError("--workers", args.workers, "must be 0 (every core) or a positive count")
+    integrator = integrator_options(args)
     check_output_dir("--out", args.out, command="reproduce")
     return ReproduceSettings(
         method=args.method,
@@ -156,6 +173,7 @@ def _settings(args: argparse.Namespace) -> Any:
         n_eval=args.n_eval,
         workers=args.workers,
         success=args.success,
+        **integrator,
     )
 
 

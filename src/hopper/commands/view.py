@@ -5,7 +5,9 @@ directory (``hopper report --out DIR``).  The page shows the region-of-stability
 controller (hover a cell: its start and t_f; click it: the drop plays), the survival curves
 and the summary table; it needs no server.  The drops of every ``--every``-th cell along both
 axes are simulated once with the map's plant, step and horizon and kept beside the page
-(``NAME_drops/*.npz``) so that the page is redrawn without simulating again.
+(``NAME_drops/*.npz``) so that the page is redrawn without simulating again.  ``--integrator
+adaptive`` (``--rtol``, ``--atol``, ``--max-step``) simulates them with the adaptive integrator
+(the default is RK4 at the map's step, whatever the map was made with).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from hopper.analysis.replays import DEFAULT_EVERY, DEFAULT_FPS
-from hopper.commands.common import CLIError, add_workers_option, check_workers
+from hopper.commands.common import CLIError, add_workers_option, check_workers, warn
+from hopper.commands.options import add_integrator_options, integrator_options
 from hopper.params import ModelParams
 from hopper.viz.html import write_page
 from hopper.viz.view_data import (
@@ -51,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="weights file of a controller whose recorded file is not here (repeatable)",
     )  # fmt: skip
     p.add_argument("--no-drops", action="store_true", help="no animations (nothing simulated)")
+    add_integrator_options(p)
     add_workers_option(p)
     p.set_defaults(func=run)
 
@@ -64,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
     if not (np.isfinite(args.fps) and args.fps > 0):
         raise CLIError("--fps", args.fps, "must be a positive number of frames per second")
     check_workers(args)
+    integrator = integrator_options(args)
+    if args.no_drops and integrator["integrator"] != "rk4":
+        raise CLIError("--integrator", args.integrator, "simulates the drops; --no-drops has none")
     overrides: dict[str, str] = {}
     for item in args.weights:
         label, sep, file = item.partition("=")
@@ -104,7 +111,17 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("--out", args.out, "must be a file name ending in .html")
     cache = out.with_name(out.stem + "_drops")
 
-    settings = None if args.no_drops else DropSettings(args.every, args.fps, args.workers)
+    made_with = str((base.config.get("numerics") or {}).get("integrator", "rk4"))
+    if not args.no_drops and made_with != integrator["integrator"]:
+        warn(
+            f"the map was simulated with the {made_with} integrator, its drops are replayed with "
+            f"{integrator['integrator']} (--integrator): a drop may end otherwise than its cell"
+        )
+    settings = (
+        None
+        if args.no_drops
+        else DropSettings(args.every, args.fps, args.workers, tuple(integrator.items()))
+    )
     try:
         view = build_view(
             maps, report, root, model, drops=settings, cache=cache, overrides=overrides

@@ -9,17 +9,19 @@ A :class:`Budget` says how much each step does; the three of the project (``smok
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hopper.analysis.ros import json_ready
+from hopper.analysis.ros import ADAPTIVE_OPTIONS, integrator_key, json_ready
 from hopper.integrate import CRITERIA
 
 __all__ = [
     "BUDGETS",
     "BUDGET_DIR",
+    "INTEGRATORS",
     "LABELS",
     "METHODS",
     "PRESET",
@@ -36,6 +38,8 @@ TRAINED, RAIBERT, LEARNED = "trained", "raibert", "learned"
 LABELS = (TRAINED, RAIBERT, LEARNED)
 #: The plant of the frozen evaluation set's stored states (model.md §4).
 PRESET = "tedrake"
+#: The integrators a reproduction may simulate with.
+INTEGRATORS = ("rk4", "adaptive")
 #: Where the budgets are, relative to the repository.
 BUDGET_DIR = "configs/reproduce"
 
@@ -167,6 +171,16 @@ class ReproduceSettings:
     workers : simulator threads and training workers (0: every core); changes no result.
     success : criterion of the headline figures, maps and strobe (metric.md §2); every
         table shows all three.
+    integrator : of every simulation of the pipeline: ``"rk4"`` (default: the budget's steps,
+        and the training configurations' own integrator) or ``"adaptive"`` (the event-locating
+        Dormand-Prince 5(4) of :mod:`hopper.adaptive`: the training's ``objective.integrator``
+        or ``ppo.integrator``, the evaluations, the dt/2 check (then the tolerances a factor
+        32 tighter at the same grid), the maps and the strobe; the budget's steps are then
+        only grids).
+    rtol, atol : the adaptive integrator's tolerances (None: its defaults), in the training
+        too; max_step : its largest step [s] in the measuring steps (the training
+        configurations have no such key: their adaptive steps keep the default bound).  All
+        three None under ``rk4``.
     """
 
     method: str = "ppo"
@@ -175,6 +189,10 @@ class ReproduceSettings:
     n_eval: int | None = None
     workers: int = 0
     success: str = "com"
+    integrator: str = "rk4"
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -192,6 +210,16 @@ class ReproduceSettings:
             raise ValueError(f"workers={self.workers!r} must be 0 (every core) or a positive count")
         if self.success not in CRITERIA:
             raise ValueError(f"success={self.success!r}; allowed: {', '.join(CRITERIA)}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator={self.integrator!r}; allowed: {', '.join(INTEGRATORS)}")
+        for name in ADAPTIVE_OPTIONS:
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if self.integrator != "adaptive":
+                raise ValueError(f"{name}={v!r} applies to integrator='adaptive' only")
+            if isinstance(v, bool) or not (isinstance(v, int | float) and 0 < v < math.inf):
+                raise ValueError(f"{name}={v!r} must be a positive finite number")
 
     @property
     def plan(self) -> Budget:
@@ -199,5 +227,21 @@ class ReproduceSettings:
         b = BUDGETS[self.budget]
         return b if self.n_eval is None else dataclasses.replace(b, n_eval=self.n_eval)
 
+    @property
+    def simulate_options(self) -> dict[str, Any]:
+        """The integrator keywords of the measuring steps' simulations (none under RK4)."""
+        if self.integrator == "rk4":
+            return {}
+        given = {k: getattr(self, k) for k in ADAPTIVE_OPTIONS if getattr(self, k) is not None}
+        return {"integrator": self.integrator, **given}
+
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The settings; the integrator only when it is not RK4 (``integrator`` and
+        ``adaptive``, the settings given), so a default run's report step keeps its hash."""
+        d = {
+            k: v
+            for k, v in dataclasses.asdict(self).items()
+            if k not in ("integrator", *ADAPTIVE_OPTIONS)
+        }
+        d.update(integrator_key(self.simulate_options))
+        return d

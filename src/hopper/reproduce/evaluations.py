@@ -2,7 +2,8 @@
 
 The per-start arrays of :meth:`Evaluation.arrays` plus ``meta``, a JSON string with the
 evaluation's description (controller, model, dt [s], horizons [s], the SHA-256 of the states,
-confidence, threads, criterion, wall time [s]).
+confidence, threads, criterion, wall time [s]; the integrator's settings, ``numerics``, when it
+is not RK4).
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ def save_evaluation(path: Path, ev: Evaluation) -> Path:
     """Write an :class:`Evaluation` (per-start arrays and its description) as one ``.npz``."""
     meta = {k: getattr(ev, k) for k in _EVAL_META}
     meta["wall_time"] = ev.wall_time
+    # The integrator's settings when it is not RK4 (an RK4 file is as before they were kept).
+    if ev.numerics is not None and ev.numerics.get("integrator", "rk4") != "rk4":
+        meta["numerics"] = ev.numerics
     arrays = ev.arrays()
     arrays["meta"] = np.array(to_json(json_ready(meta), indent=None))
     return write_npz(path, **arrays)
@@ -58,4 +62,5 @@ def load_evaluation(path: Path) -> Evaluation:
         t_clear=z["t_clear"] if "t_clear" in z else None,
         t_upright=z["t_upright"] if "t_upright" in z else None,
         revolutions=z["revolutions"] if "revolutions" in z else None,
+        numerics=meta.get("numerics"),
     )

@@ -13,12 +13,12 @@ from typing import Any
 import numpy as np
 
 from hopper.analysis.pages import _pct
-from hopper.analysis.ros import CRITERION_TEXT, json_ready
+from hopper.analysis.ros import CRITERION_TEXT, integrator_text, json_ready
 from hopper.io import provenance, write_json, write_npz
 from hopper.reproduce.budgets import LABELS, LEARNED, PRESET, RAIBERT, TRAINED
 from hopper.reproduce.evaluations import load_evaluation
 from hopper.reproduce.steps import Context, Named
-from hopper.reproduce.training import ppo_settings, training_of
+from hopper.reproduce.training import integrator_overrides, ppo_settings, training_of
 from hopper.starts import StartSet
 
 __all__ = ["step_report"]
@@ -36,9 +36,10 @@ def _commands(ctx: Context, start: dict[str, Any], subset: bool) -> dict[str, st
     d = "."
     hs = ",".join(f"{h:g}" for h in plan.horizons)
     starts = " --starts evaluation/starts.npz" if subset else ""
+    num = integrator_flags(s.simulate_options)
     cmds = {
         "everything": f"hopper reproduce --out {d} --method {s.method} --budget {s.budget} "
-        f"--seed {s.seed}" + (f" --n-eval {s.n_eval}" if s.n_eval is not None else ""),
+        f"--seed {s.seed}" + (f" --n-eval {s.n_eval}" if s.n_eval is not None else "") + num,
     }
     if s.method == "ppo":
         p = ppo_settings(s)
@@ -50,32 +51,46 @@ def _commands(ctx: Context, start: dict[str, Any], subset: bool) -> dict[str, st
         )
     else:
         file, overrides = plan.configs[s.method]
-        sets = "".join(f" --set '{o}'" for o in overrides)
+        sets = "".join(f" --set '{o}'" for o in (*overrides, *integrator_overrides(s)))
         cmds["train"] = f"hopper train --config {file}{sets} --seed {s.seed} --out train"
     net = "--controller network --weights trained.npz"
     cmds["evaluate"] = (
         f"hopper evaluate {net} --compare raibert --horizons {hs} "
-        f"--dt {plan.eval_dt:g}{starts} --json   (and --controller learned)"
+        f"--dt {plan.eval_dt:g}{num}{starts} --json   (and --controller learned)"
     )
     cmds["dt_check"] = (
         f"hopper evaluate {net} --horizon "
-        f"{plan.horizons[0]:g} --dt {plan.eval_dt:g} --dt-check "
+        f"{plan.horizons[0]:g} --dt {plan.eval_dt:g}{num} --dt-check "
         "--starts evaluation/dt_check_starts.npz"
     )
     g = f"{plan.map_grid[0]}x{plan.map_grid[1]}"
-    cmds["map"] = f"hopper map {net} --compare raibert --grid {g} --dt {plan.map_dt:g} --out maps"
+    cmds["map"] = (
+        f"hopper map {net} --compare raibert --grid {g} --dt {plan.map_dt:g}{num} --out maps"
+    )
     a, b = start["body_angle"], start["hip_angle"]
     cmds["strobe"] = (
         f"hopper strobe {net} --body-angle {a!r} --hip-angle {b!r} "
-        f"--horizon {plan.strobe_duration:g} --dt {plan.eval_dt:g} "
+        f"--horizon {plan.strobe_duration:g} --dt {plan.eval_dt:g}{num} "
         f"--interval {plan.strobe_interval:g} --out strobe_trained.png"
     )
     cmds["animation"] = (
         f"hopper strobe {net} --body-angle {a!r} --hip-angle {b!r} "
-        f"--horizon {plan.animation_duration:g} --dt {plan.eval_dt:g} --out recovery.png "
+        f"--horizon {plan.animation_duration:g} --dt {plan.eval_dt:g}{num} --out recovery.png "
         f"--animate recovery.gif --fps {plan.animation_fps}"
     )
     return cmds
+
+
+def integrator_flags(options: dict[str, Any]) -> str:
+    """The command-line options that ask for the integrator keywords ``options`` ("" for
+    RK4), with a leading space."""
+    if not options:
+        return ""
+    flags = f" --integrator {options['integrator']}"
+    for k in ("rtol", "atol", "max_step"):
+        if k in options:
+            flags += f" --{k.replace('_', '-')} {options[k]:g}"
+    return flags
 
 
 def step_report(
@@ -168,6 +183,8 @@ def _write_report(
         a = evals[nc.label].success[0][:m]
         k = int(np.count_nonzero(a != h.success[0]))
         flips[nc.label] = {"n": m, "flips": k, "fraction": k / m, "dt_half": h.dt}
+        if h.numerics is not None:
+            flips[nc.label]["numerics"] = h.numerics
     trainings = {nc.label: training_of(nc, train_info) for nc in named}
     from hopper.analysis.maps import load_map
 
@@ -183,6 +200,7 @@ def _write_report(
 
     # ---- report.md
     T0 = plan.horizons[0]
+    adaptive = s.simulate_options
     b: list[Block] = [
         Block("heading", "Reproduction: Tedrake & Seung 2002, region of stability", level=1),
         Block(
@@ -198,20 +216,28 @@ def _write_report(
             f"controller (paper §5.1) and the controller shipped with the package (`learned`) "
             f"on {_starts_title(starts)}. Success at T under `{s.success}`: "
             f"{CRITERION_TEXT[s.success]} (metric.md §2); the second table gives all three "
-            "criteria. RK4 at dt = "
-            f"{plan.eval_dt:g} s"
+            "criteria. "
             + (
-                " (five times the reference step 1e-4 s, so that 10,000 starts to 20 s fit the "
-                "budget; the dt/2 column measures what it costs)"
-                if plan.eval_dt > 1e-4
-                else " (the reference step, model.md §9)"
+                f"The training's objective (or PPO's episodes) and every measurement are "
+                f"simulated with {integrator_text(adaptive)}, the measurements on a grid of "
+                f"dt = {plan.eval_dt:g} s; the last column reruns the first starts with the "
+                "tolerances a factor 32 tighter"
+                if adaptive
+                else f"RK4 at dt = {plan.eval_dt:g} s"
+                + (
+                    " (five times the reference step 1e-4 s, so that 10,000 starts to 20 s fit "
+                    "the budget; the dt/2 column measures what it costs)"
+                    if plan.eval_dt > 1e-4
+                    else " (the reference step, model.md §9)"
+                )
             )
             + "; 95% Wilson intervals.",
         ),
         Block("heading", "Measurements (metric.md §3)"),
     ]
     header, rows = metric_rows(pairs)
-    header = (*header[:-1], f"dt/2 flips@{T0:g}s (first starts)")
+    check = "tolerances/32" if adaptive else "dt/2"
+    header = (*header[:-1], f"{check} flips@{T0:g}s (first starts)")
     rows = [
         (*r[:-1], f"{flips[lab]['flips']} of {flips[lab]['n']} ({_pct(flips[lab]['fraction'])})")
         for r, lab in zip(rows, LABELS, strict=True)
@@ -259,8 +285,12 @@ def _write_report(
         Block(
             "para",
             f"{g[0]} × {g[1]} cell centres over φ ∈ [−π, π] × (φ − θ) ∈ [−π/2 + 0.25, "
-            f"π/2 − 0.25], T = {T0:g} s, RK4 at dt = {plan.map_dt:g} s"
-            + (map_note if plan.map_dt > 1e-4 else "")
+            f"π/2 − 0.25], T = {T0:g} s, "
+            + (
+                f"{integrator_text(adaptive)} on a grid of dt = {plan.map_dt:g} s"
+                if adaptive
+                else f"RK4 at dt = {plan.map_dt:g} s" + (map_note if plan.map_dt > 1e-4 else "")
+            )
             + f". Trained: {_pct(maps[TRAINED])} of cells (gray), Raibert: "
             f"{_pct(maps[RAIBERT])} (black), both: dark gray.",
         )

@@ -16,7 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from hopper.analysis.ros import Evaluation, evaluate_controller, states_sha256
+from hopper.analysis.ros import (
+    Evaluation,
+    evaluate_controller,
+    integrator_key,
+    numerics_config,
+    states_sha256,
+)
 from hopper.controllers import Controller, RaibertController
 from hopper.io import file_sha256, read_json, read_npz, report_path, write_npz
 from hopper.params import ModelParams
@@ -29,6 +35,7 @@ __all__ = [
     "RECOVERY_RULES",
     "Context",
     "Named",
+    "check_numerics",
     "controllers",
     "eval_starts",
     "hard_recovery_start",
@@ -88,6 +95,26 @@ def controllers(ctx: Context) -> list[Named]:
     return out
 
 
+def _integrator_key(ctx: Context) -> dict[str, Any]:
+    """What the integrator adds to a measuring step's configuration (nothing under RK4, so a
+    default run keeps the step hashes it had before the integrator was a setting)."""
+    return integrator_key(ctx.settings.simulate_options)
+
+
+def check_numerics(ctx: Context) -> tuple[float, dict[str, Any]]:
+    """The step [s] and integrator keywords of the dt/2 check: RK4 at half the evaluations'
+    step; the adaptive integrator at the same grid with its tolerances a factor 2^5 tighter
+    (one halving of a fifth-order step, as ``hopper evaluate --dt-check``)."""
+    dt = ctx.plan.eval_dt
+    kw = ctx.settings.simulate_options
+    if not kw:
+        return dt / 2, {}
+    numerics, _ = numerics_config(
+        "adaptive", dt, kw.get("rtol"), kw.get("atol"), kw.get("max_step")
+    )
+    return dt, {**kw, "rtol": numerics["rtol"] / 32, "atol": numerics["atol"] / 32}
+
+
 def eval_starts(ctx: Context) -> StartSet:
     from hopper.evalset import load_eval_set
 
@@ -108,6 +135,7 @@ def step_evaluate(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
         "dt": plan.eval_dt,
         "model": ctx.model.to_dict(),
         "success": ctx.settings.success,
+        **_integrator_key(ctx),
     }
 
     def fn() -> dict[str, Any]:
@@ -115,6 +143,7 @@ def step_evaluate(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
             nc.controller, starts.states, model=ctx.model, dt=plan.eval_dt,
             horizons=plan.horizons, threads=ctx.settings.workers,
             progress=ctx.runner.advance, criterion=ctx.settings.success,
+            **ctx.settings.simulate_options,
         )  # fmt: skip
         save_evaluation(ctx.out / path, ev)
         return {"summary": ev.summary(), "wall_s": ev.wall_time}
@@ -134,24 +163,26 @@ def step_dt_check(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
     m = min(plan.dt_check_n, starts.states.shape[0])
     T = plan.horizons[0]
     path = f"evaluation/{nc.label}_dt_half.npz"
+    dt, check = check_numerics(ctx)
     config = {
         "controller": nc.description,
         "starts": starts.source,
         "first": m,
         "horizon": T,
-        "dt": plan.eval_dt / 2,
+        "dt": dt,
         "model": ctx.model.to_dict(),
         "success": ctx.settings.success,
+        **integrator_key(check),
     }
 
     def fn() -> dict[str, Any]:
         ev = evaluate_controller(
-            nc.controller, starts.states[:m], model=ctx.model, dt=plan.eval_dt / 2,
+            nc.controller, starts.states[:m], model=ctx.model, dt=dt,
             horizons=(T,), threads=ctx.settings.workers, progress=ctx.runner.advance,
-            criterion=ctx.settings.success,
+            criterion=ctx.settings.success, **check,
         )  # fmt: skip
         save_evaluation(ctx.out / path, ev)
-        return {"n": m, "horizon": T, "dt": plan.eval_dt / 2, "wall_s": ev.wall_time}
+        return {"n": m, "horizon": T, "dt": dt, "wall_s": ev.wall_time, **integrator_key(check)}
 
     return ctx.runner.run(
         f"dtcheck-{nc.label}",
@@ -175,6 +206,7 @@ def step_map(ctx: Context, nc: Named) -> dict[str, Any]:
         "horizon": plan.horizons[0],
         "model": ctx.model.to_dict(),
         "success": ctx.settings.success,
+        **_integrator_key(ctx),
     }
 
     def fn() -> dict[str, Any]:
@@ -182,7 +214,7 @@ def step_map(ctx: Context, nc: Named) -> dict[str, Any]:
             nc.controller, grid=plan.map_grid, model=ctx.model, dt=plan.map_dt,
             horizon=plan.horizons[0], threads=ctx.settings.workers,
             progress=ctx.runner.advance, labels=(nc.label, None),
-            criterion=ctx.settings.success,
+            criterion=ctx.settings.success, **ctx.settings.simulate_options,
         )  # fmt: skip
         m.config["controller"] = {**m.config["controller"], **nc.description}
         m.save(ctx.out / "maps" / nc.label)
@@ -244,6 +276,7 @@ def step_strobe(
         "dt": plan.eval_dt,
         "duration": duration,
         "model": ctx.model.to_dict(),
+        **_integrator_key(ctx),
     }
 
     def fn() -> dict[str, Any]:
@@ -253,7 +286,7 @@ def step_strobe(
         for label in (TRAINED, RAIBERT):
             res = simulate(
                 x0[None, :], named[label].controller, model=ctx.model, dt=plan.eval_dt,
-                horizon=duration, record_every=every,
+                horizon=duration, record_every=every, **ctx.settings.simulate_options,
             )  # fmt: skip
             t, x = recorded_arrays(res)
             write_npz(

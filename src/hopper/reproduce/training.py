@@ -16,17 +16,38 @@ from hopper.io import read_json
 from hopper.reproduce.budgets import TRAINED, ReproduceSettings, config_path
 from hopper.reproduce.steps import Context, Named
 
-__all__ = ["network_train_config", "ppo_settings", "step_train", "training_of"]
+__all__ = [
+    "integrator_overrides",
+    "network_train_config",
+    "ppo_settings",
+    "step_train",
+    "training_of",
+]
+
+
+def integrator_overrides(settings: ReproduceSettings) -> tuple[str, ...]:
+    """The ``hopper train --set`` overrides that give the training the settings' integrator:
+    none under RK4 (the configuration's own), else ``objective.integrator`` and the
+    tolerances given."""
+    from hopper.config import toml_value
+
+    if settings.integrator == "rk4":
+        return ()
+    kw = settings.simulate_options
+    return tuple(
+        f"objective.{k}={toml_value(kw[k])}" for k in ("integrator", "rtol", "atol") if k in kw
+    )
 
 
 def network_train_config(settings: ReproduceSettings) -> Any:
-    """The :class:`hopper.config.TrainConfig` of a network method under the settings' budget."""
+    """The :class:`hopper.config.TrainConfig` of a network method under the settings' budget
+    (and integrator: :func:`integrator_overrides`, applied after the budget's overrides)."""
     from hopper.config import load_config
 
     file, overrides = settings.plan.configs[settings.method]
     return load_config(
         config_path(file),
-        overrides,
+        (*overrides, *integrator_overrides(settings)),
         **{"run.seed": settings.seed, "run.workers": settings.workers},
     )
 
@@ -36,13 +57,17 @@ def ppo_settings(settings: ReproduceSettings) -> Any:
     from hopper.rl.ppo import PPOSettings
 
     plan = settings.plan
+    # The episodes' integrator and tolerances, when not RK4 (PPO's adaptive steps keep the
+    # default bound: its settings have no max_step).
+    numerics = {k: v for k, v in settings.simulate_options.items() if k != "max_step"}
     if plan.ppo_tiny:
-        return PPOSettings.smoke(seed=settings.seed, sim_seconds=plan.ppo_sim_seconds)
+        return PPOSettings.smoke(seed=settings.seed, sim_seconds=plan.ppo_sim_seconds, **numerics)
     return PPOSettings(
         sim_seconds=plan.ppo_sim_seconds,
         seed=settings.seed,
         horizon=plan.ppo_horizon,
         gamma=plan.ppo_gamma,
+        **numerics,
     )
 
 

@@ -26,6 +26,7 @@ from hopper.analysis.replays import (
     record_drops,
     thinned_cells,
 )
+from hopper.analysis.ros import integrator_key, integrator_text
 from hopper.controllers import (
     CONTROLLER_NAMES,
     Controller,
@@ -49,6 +50,8 @@ class DropSettings:
     every: int = DEFAULT_EVERY  # record the drop of every k-th cell along both axes
     fps: float = DEFAULT_FPS  # animation frames per simulated second
     workers: int = 0  # cores the simulator uses (0: all)
+    #: ``integrator``, ``rtol``, ``atol``, ``max_step`` of the drops' simulations (default RK4).
+    integrator: tuple[tuple[str, Any], ...] = ()
 
 
 def controller_from_description(
@@ -232,6 +235,8 @@ def cell_drops(
         "dt": m.config.get("dt"),
         "horizon": m.horizon,
         "grid": [n_body, n_hip],
+        # Nothing under RK4: the drops recorded before the integrator was an option still match.
+        **integrator_key(dict(settings.integrator)),
     }
     path = cache / f"{slug(label)}.npz"
     if path.is_file():
@@ -246,6 +251,7 @@ def cell_drops(
         controller, m.body_angle[ii], m.hip_angle[jj], model=model,
         dt=float(m.config.get("dt", 1e-4)), horizon=m.horizon, fps=settings.fps, cells=(ii, jj),
         threads=settings.workers, config={"key": key, "label": label},
+        integrator=dict(settings.integrator),
     )  # fmt: skip
     rep.save(path)
     return rep
@@ -303,17 +309,27 @@ def build_view(
         survival = grid_survival(panels, horizon)
         table = map_table(panels, horizon)
     labels = ", ".join(p.label for p in panels)
+    map_numerics = base.config.get("numerics") or {}
+    adaptive_map = map_numerics.get("integrator") == "adaptive"
     notes = [
         f"{grid[0]} × {grid[1]} starts over φ ∈ [−π, π] and φ − θ ∈ [−π/2 + 0.25, π/2 − 0.25], "
         f"dropped with the COM at 2 m; balanced = the COM stays above the ground for "
-        f"T = {horizon:g} s (RK4, dt = {dt:g} s).",
+        f"T = {horizon:g} s ("
+        + (
+            f"adaptive integrator, rtol {map_numerics.get('rtol')}, atol {map_numerics.get('atol')}"
+            if adaptive_map
+            else f"RK4, dt = {dt:g} s"
+        )
+        + ").",
     ]
     if drops is not None:
+        how = integrator_text(dict(drops.integrator))
         notes.append(
             f"The drops of 1 cell in {drops.every} along each axis are recorded "
             f"({panels[0].replays.n if panels[0].replays else 0} per controller, "
-            f"{drops.fps:g} frames per simulated second); a click plays the recorded cell "
-            "nearest to it."
+            f"{drops.fps:g} frames per simulated second"
+            + ("" if how == "RK4" else f", {how}")
+            + "); a click plays the recorded cell nearest to it."
         )
     return ViewData(
         title=f"Region of stability: {labels}", body_angle=base.body_angle,
