@@ -3,9 +3,10 @@
 For each controller, simulate the first ``--starts`` starts of the frozen evaluation set to
 ``--horizon`` seconds with RK4 at dt = 1e-4 s (the default path) and the adaptive
 Dormand-Prince 5(4) at the given tolerances, and compare with the same adaptive scheme at
-rtol = 1e-10, atol = 1e-12 (the reference; cross-checked with RK4 at dt = 1e-6 on a few
-starts): t_fall error over the starts where either run falls (median, 99th percentile, max,
-with t_fall capped at the horizon) and outcome flips at 5 s and at the horizon.
+rtol = 1e-10, atol = 1e-12 and a ground band of 1e-11 m (the reference; cross-checked with
+RK4 at dt = 1e-6 on a few starts): t_fall error over the starts where either run falls
+(median, 99th percentile, max, with t_fall capped at the horizon) and outcome flips at 5 s and
+at the horizon.
 
     .venv/bin/python benchmarks/accuracy_integrator.py --starts 1000 --horizon 20 --threads 2
 """
@@ -18,12 +19,14 @@ import time
 
 import numpy as np
 
+from hopper.adaptive import AdaptiveSettings
 from hopper.controllers import RaibertController
 from hopper.evalset import load_eval_set
 from hopper.integrate import simulate
 from hopper.weights import load_controller, shipped_weights_path
 
 CONTROLLERS = ("raibert", "paper-learned", "learned")
+REFERENCE = AdaptiveSettings(rtol=1e-10, atol=1e-12, ground_band=1e-11)
 
 
 def controller(name: str):  # type: ignore[no-untyped-def]
@@ -69,8 +72,9 @@ def main() -> None:
         c = controller(name)
         row: dict[str, object] = {}
         t0 = time.perf_counter()
+        # The reference resolves every graze of the foot (no ground band beyond its atol).
         ref = simulate(X, c, horizon=T, threads=args.threads, integrator="adaptive",
-                       rtol=1e-10, atol=1e-12)  # fmt: skip
+                       adaptive=REFERENCE)  # fmt: skip
         row["reference_wall_s"] = time.perf_counter() - t0
         rk = simulate(X, c, horizon=T, threads=args.threads)
         row["rk4 dt=1e-4"] = compare(rk.t_fall, ref.t_fall, T)

@@ -143,8 +143,10 @@ def test_order_of_the_step_and_the_dense_output() -> None:
 
 
 def test_grazing_foot_is_found() -> None:
-    """The foot, moving down while the leg swings, is pulled back up by the swing: it dips 1 um
-    below the ground and comes back within a millisecond, between two samples of one step."""
+    """The foot, moving down while the leg swings, is pulled back up by the swing: it dips 2 um
+    below the ground and comes back within a millisecond, between two samples of one step.
+    A dip shallower than the ground band (1 um, 0.01 N of ground force) is no contact, unless
+    the band is narrowed."""
     model = ModelParams()
     x0 = drop_states(0.0, 0.2, model)
     x0[6] = -0.1
@@ -156,7 +158,7 @@ def test_grazing_foot_is_found() -> None:
     assert res.trajectory is not None
     lowest = float(np.min(res.trajectory[:, 1])) - high[1]
     assert lowest < -1e-4
-    x0[1] = -lowest - 1e-6
+    x0[1] = -lowest - 2e-6
     times, ids, out = _events(x0, ZeroController(), model, 0.05)
     ground = times[ids == EV_GROUND]
     assert ground.size >= 2
@@ -164,6 +166,13 @@ def test_grazing_foot_is_found() -> None:
     # Without the contact the foot would have stayed in flight: the first step that saw it
     # would have sampled it above ground at both its ends.
     assert out["steps"][0] < 200
+    x0[1] = -lowest - 5e-7
+    times, ids, _ = _events(x0, ZeroController(), model, 0.05)
+    assert np.count_nonzero(ids == EV_GROUND) == 0
+    times, ids, _ = _events(x0, ZeroController(), model, 0.05, ground_band=1e-8)
+    ground = times[ids == EV_GROUND]
+    assert ground.size >= 2
+    assert 0.0 < ground[1] - ground[0] < 1e-3
 
 
 def test_raibert_phase_slides_on_r_dot_zero() -> None:

@@ -190,9 +190,16 @@ class AdaptiveSettings:
     #: Raibert phase on r_dot = 0 with the torque jumping between phases): it is then held for
     #: ``dwell`` seconds before it may switch back, as a sampled controller would.
     dwell: float = field(default=1e-4, metadata={"unit": "s", "source": "the RK4 step"})
+    #: The foot's contact switches need it at least this far into (or out of) the ground: a
+    #: graze shallower than 1 um carries at most K_G * 1e-6 = 0.01 N (1e-4 of the robot's
+    #: weight), and resolving such grazes one by one is what made a foot scraping along the
+    #: ground in a fall cost more steps than fixed-step RK4 (benchmarks/README.md).
+    ground_band: float = field(
+        default=1e-6, metadata={"unit": "m", "source": "decided (0.01 N of ground force)"}
+    )
 
     def __post_init__(self) -> None:
-        for name in ("rtol", "atol", "max_step", "min_step", "event_tol", "dwell"):
+        for name in ("rtol", "atol", "max_step", "min_step", "event_tol", "dwell", "ground_band"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} must be a positive finite number")
@@ -206,7 +213,7 @@ class AdaptiveSettings:
     def to_array(self) -> np.ndarray:
         return np.array(
             [self.rtol, self.atol, self.max_step, self.min_step, float(self.max_steps),
-             self.event_tol, self.dwell]
+             self.event_tol, self.dwell, self.ground_band]
         )  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
@@ -806,6 +813,7 @@ def _adaptive_one(
     max_steps = int(tol[4])
     ev_tol = tol[5]
     dwell = tol[6]
+    ground_band = max(DEAD_BAND * atol, tol[7])
     x = np.zeros(n)
     for j in range(12):
         x[j] = x0[j]
@@ -823,12 +831,13 @@ def _adaptive_one(
     gs = np.empty((_SAMPLES.shape[0], N_EV))
     # Dead bands of the switches (see _first_crossing): ten times the error tolerance of the
     # states they read (the ground-force switch in newtons).
-    # The foot's height crosses zero away from any resting point, so its band is set by atol.
+    # The foot's height crosses zero away from any resting point, so its band is set by atol or,
+    # wider, by ``ground_band`` (grazes shallower than it carry no force worth a switch).
     dead = np.zeros(N_EV)
     for e in range(N_SWITCH):
         dead[e] = DEAD_BAND * (atol + rtol)
-    dead[EV_GROUND] = DEAD_BAND * atol
-    dead[EV_PUSH] = DEAD_BAND * atol * (p[P_KG] + p[P_BG])
+    dead[EV_GROUND] = ground_band
+    dead[EV_PUSH] = ground_band * (p[P_KG] + p[P_BG])
     fresh = np.zeros(N_EV, dtype=np.int64)
     last_sw = np.full(N_EV, -math.inf)
     dwell_until = np.full(N_EV, -math.inf)
