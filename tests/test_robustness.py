@@ -206,3 +206,46 @@ def test_merge_puts_measurements_side_by_side(
     capsys.readouterr()
     bad = ["robustness", "--merge", str(a), "--merge", str(other), "--out", str(tmp_path / "x")]
     _fails(capsys, bad, "--merge", "differ")
+
+
+def test_sensing_conditions_are_extra_rows_not_in_the_suite() -> None:
+    from hopper.analysis.robustness import sensing_conditions
+    from hopper.controllers import RaibertController
+
+    extra = sensing_conditions()
+    assert [c.name for c in extra] == ["obs-noise-x1", "obs-noise-x2", "delay-10ms", "delay-20ms"]
+    assert all(c.kind == "sensing" and c.world.sensing for c in extra)
+    assert not any(c.world.sensing for c in suite())
+    learned = resolve_controller("learned", None)
+    assert all(c.not_applicable(learned) is None for c in extra)
+    assert all("sampled" in (c.not_applicable(RaibertController()) or "") for c in extra)
+    by = {c.name: c for c in extra}
+    assert by["obs-noise-x2"].world.sensor_noise.scale == 2.0  # type: ignore[union-attr]
+    assert by["delay-20ms"].world.delay == 0.02
+
+
+def test_sensing_rows_run_with_the_flag_and_are_not_applicable_to_raibert(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "rob"
+    argv = ["robustness", "--controller", "raibert", "--controller", "learned", "--n", "4",
+            "--horizon", "1", "--dt", "5e-4", "--workers", "1", "--sensing",
+            "--conditions", "nominal,obs-noise-x1,delay-10ms", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert "[2/6] raibert obs-noise-x1: not applicable (needs a sampled controller" in err
+    doc = json.loads((out / "robustness.json").read_text())
+    assert doc["suite"]["version"] == SUITE_VERSION and doc["suite"]["sensing"]["noise_seed"]
+    assert list(doc["results"]["raibert"]) == ["nominal", "obs-noise-x1", "delay-10ms"]
+    assert "criteria" not in doc["results"]["raibert"]["delay-10ms"]
+    assert "sampled" in doc["results"]["raibert"]["delay-10ms"]["not_applicable"]
+    row = doc["results"]["learned"]["obs-noise-x1"]
+    assert row["world"]["sensor_noise"]["scale"] == 1.0
+    assert row["n"] == 4 and "ros" in row["criteria"]["com"]
+    assert doc["results"]["learned"]["delay-10ms"]["world"]["delay"] == 0.01
+    md = (out / "robustness.md").read_text()
+    assert "| obs-noise-x1 |" in md and "| n/a |" in md
+    # Without the flag the sensing rows are not conditions of the run.
+    plain = [a for a in argv[:-4] if a != "--sensing"]
+    _fails(capsys, [*plain, "--conditions", "delay-10ms", "--out", str(tmp_path / "x")],
+           "--conditions", "is not a condition")  # fmt: skip

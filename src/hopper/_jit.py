@@ -42,6 +42,8 @@ _KERNEL_SOURCES = (
     "controllers/network.py",
     "controllers/mlp.py",
     "controllers/ranges.py",
+    "world.py",
+    "sensing.py",
 )
 
 

@@ -81,6 +81,7 @@ from hopper.params import (
     P_N_PUSHES,
     P_rs0,
 )
+from hopper.sensing import sampled_controls, sensing_history
 from hopper.world import ground_height
 
 #: Integrators of :func:`hopper.integrate.simulate`.
@@ -846,8 +847,12 @@ def _adaptive_one(
     t = 0.0
 
     md[MD_PHASE] = autonomous_phase(x, p)
+    # Observation noise and delay (hopper.sensing) act at the samples only.
+    hist = sensing_history(p, period)
     if held:
-        u0h, u1h = control(kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p)
+        u0h, u1h = sampled_controls(
+            kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, 0, hist
+        )
         hu[0] = u0h
         hu[1] = u1h
     _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
@@ -1148,7 +1153,9 @@ def _adaptive_one(
             if held and t == next_sample:
                 n_sample += 1
                 next_sample = (n_sample + 1) * period
-                u0h, u1h = control(kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p)
+                u0h, u1h = sampled_controls(
+                    kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, n_sample, hist
+                )
                 hu[0] = u0h
                 hu[1] = u1h
                 _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)

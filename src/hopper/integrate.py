@@ -32,6 +32,7 @@ from hopper.controllers.kernel import KIND_HELD, control, initial_mode, update_m
 from hopper.dynamics import state_derivative
 from hopper.observe import observe_state, watch_upright
 from hopper.params import N_PARAMS, P_A_MAX, P_A_MIN, P_N_PUSHES, ModelParams
+from hopper.sensing import check_packed_sensing, sampled_controls, sensing_history
 from hopper.state import N_STATE
 from hopper.world import World, pack, pack_rows
 
@@ -277,6 +278,8 @@ def _simulate_one(
     # hold_steps-th step and its controls are held through the stages in between, as a
     # digital controller (or a Gymnasium environment's control step) applies them.
     held = np.zeros(2)
+    # Observation noise and delay (hopper.sensing) act at the samples only.
+    hist = sensing_history(p, hold_steps * dt)
     stage_kind = KIND_HELD if hold_steps > 0 else kind
     stage_w = held if hold_steps > 0 else w
     for i in range(n_steps):
@@ -287,7 +290,9 @@ def _simulate_one(
                 push_step = _push_step(p, i_push, dt) if i_push < n_push else n_steps + 1
             y_prev, g_prev, _, c_prev, phi_w, vx = observe_state(x, p, gamma, d_height, d_hvel)
         if hold_steps > 0 and i % hold_steps == 0:
-            u0h, u1h = control(kind, x, mode, gains, w, netspec, n_hidden, p)
+            u0h, u1h = sampled_controls(
+                kind, x, mode, gains, w, netspec, n_hidden, p, x0, i // hold_steps, hist
+            )
             held[0] = u0h
             held[1] = u1h
         _closed_loop(x, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k1)
@@ -456,7 +461,9 @@ def simulate(
         be a whole number of steps of ``dt``.
     model : plant parameters (default: the ``tedrake`` preset), or a sequence of plants with
         ``plant_index`` choosing each trajectory's (model.md §11 plant changes).
-    world : terrain and pushes (:class:`hopper.world.World`; default flat ground, no pushes).
+    world : terrain, pushes, observation noise and delay (:class:`hopper.world.World`; default
+        flat ground, no pushes, exact and immediate sensing).  Noise and delay need a sampled
+        controller (``ValueError`` otherwise) and act at its samples (:mod:`hopper.sensing`).
     packed : instead of ``model`` and ``world``, their packed vectors, ``(K,)`` or ``(n, K)``
         (:func:`hopper.world.pack`, :func:`hopper.world.pack_rows`), for callers that step the
         same worlds many times.
@@ -512,6 +519,7 @@ def simulate(
         hold_steps = 0
     B = X0.shape[0]
     P, pidx = _packed_plants(model, world, packed, plant_index, B)
+    check_packed_sensing(P, period)
     W = controller.weights_array()
     widx = _row_index("weight_index", weight_index, B, W.shape[0], "population size")
     hs = (float(horizon),) if upright_horizons is None else tuple(map(float, upright_horizons))

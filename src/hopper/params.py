@@ -46,6 +46,17 @@ P_TERRAIN_OFFSET = 20  # index of the first cell height in the packed vector
 P_N_PUSHES = 21  # number of pushes; (time [s], dv [m/s]) pairs follow at N_PARAMS
 N_PARAMS = 22
 
+# A sensing block (:class:`hopper.world.SensorNoise` and the actuation delay of
+# :class:`hopper.world.World`) follows the pushes when the world has one, before any cell
+# heights; the nominal vector and every world without sensing pack exactly as without it.
+S_MARK = 0  # SENSING_MARK: says that the block is there
+S_SEED = 1  # seed S of the observation noise (an integer below 2**53)
+S_DELAY = 2  # actuation delay D [s]
+S_NOISE = 3  # 1.0: noise is added to the sampled state; 0.0: delay only
+S_STD = 4  # 12 standard deviations of the noise, in hopper.state order
+N_SENSING = S_STD + 12
+SENSING_MARK = 1.0
+
 TERRAIN_FLAT = 0.0
 TERRAIN_STEPS = 1.0
 

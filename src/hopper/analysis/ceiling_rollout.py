@@ -58,6 +58,10 @@ def _world_from_step(world: World | None, steps: int, dt: float) -> World | None
     """
     if world is None or world.nominal:
         return None
+    if world.sensing and steps > 0:
+        # The noise is keyed to the start of a run and its samples counted from it.
+        raise ValueError("observation noise and delay apply from a run's start only; the "
+                         "ceiling's rollouts restart runs from later states")  # fmt: skip
     if steps == 0 or not world.pushes:
         return world
     pushes = []

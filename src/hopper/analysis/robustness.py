@@ -21,6 +21,14 @@ this order (41 conditions):
   ``numpy.random.default_rng(20022).uniform(1.0, 4.0, size=(4, 2))`` (row: the magnitude in
   the order above; column: ``a``, ``b``) and rounded to a multiple of 0.01 s.
 
+Beyond the frozen suite, :func:`sensing_conditions` (run by ``hopper robustness --sensing``,
+not part of version 1 and not in :func:`suite`) states what a sampled controller senses:
+``obs-noise-x1`` and ``obs-noise-x2``, Gaussian noise on the sampled state at 1 and 2 times
+:data:`hopper.world.SENSOR_NOISE_STD` (seed :data:`SENSING_NOISE_SEED`, each start its own
+draws), and ``delay-10ms``, ``delay-20ms``, the controls acting 10 or 20 ms after the sample
+they are computed from.  They apply to sampled controllers only (``control_period > 0``;
+:meth:`Condition.not_applicable`).
+
 Every condition starts from the first ``n`` frozen starts of the evaluation set (metric.md
 §1): the same body and hip angles, with the drop start recomputed for the condition's plant
 (model.md §11: COM at rest at (0, 2)), so the rows are paired.  Nothing here prints or writes.
@@ -40,7 +48,16 @@ from hopper.analysis.ros import Evaluation, Simulator, evaluate_controller
 from hopper.controllers import Controller
 from hopper.evalset import frozen_starts
 from hopper.params import PRESETS, ModelParams
-from hopper.world import FLAT, VARIED_PARAMETERS, Push, StepTerrain, World, changed_plant
+from hopper.world import (
+    FLAT,
+    VARIED_PARAMETERS,
+    Push,
+    SensorNoise,
+    StepTerrain,
+    World,
+    changed_plant,
+    check_sensing,
+)
 
 __all__ = [
     "BASE_PLANT",
@@ -49,6 +66,7 @@ __all__ = [
     "Condition",
     "run_suite",
     "select_conditions",
+    "sensing_conditions",
     "suite",
     "suite_description",
     "suite_starts",
@@ -75,6 +93,10 @@ PUSH_TIMES = 2
 PUSH_TIME_RANGE = (1.0, 4.0)
 PUSH_TIME_SEED = 20022
 PUSH_TIME_QUANTUM = 0.01
+#: The extra sensing conditions (``--sensing``): noise scales, their seed, delays [s].
+SENSING_NOISE_SCALES = (1, 2)
+SENSING_NOISE_SEED = 20023
+SENSING_DELAYS_MS = (10, 20)
 
 
 _UNITS = {f.name: f.metadata.get("unit", "") for f in dataclasses.fields(ModelParams)}
@@ -90,7 +112,10 @@ class Condition:
 
     @property
     def kind(self) -> str:
-        """``nominal``, ``parameter`` (one change), ``random plant``, ``terrain`` or ``push``."""
+        """``nominal``, ``parameter`` (one change), ``random plant``, ``terrain``, ``push`` or
+        ``sensing``."""
+        if self.world.sensing:
+            return "sensing"
         if self.world.terrain is not None:
             return "terrain"
         if self.world.pushes:
@@ -119,7 +144,23 @@ class Condition:
         if t is not None:
             parts.append(f"steps ±{100 * t.height:g} cm, {t.width:g} m cells, seed {t.seed}")
         parts.extend(f"push {q.dv:+g} m/s at {q.time:.2f} s" for q in self.world.pushes)
+        if self.world.sensing:
+            parts.append(self.world.sensing_text())
         return "; ".join(parts) or "tedrake plant, flat ground"
+
+    def not_applicable(self, controller: Controller) -> str | None:
+        """Why this condition does not apply to ``controller`` (None: it does): noise and delay
+        need a sampled controller, and a delay a whole number of its periods."""
+        if not self.world.sensing:
+            return None
+        period = float(getattr(controller, "control_period", 0.0))
+        if not period > 0:
+            return "needs a sampled controller (control_period > 0)"
+        try:
+            check_sensing(self.world, period)
+        except ValueError as exc:
+            return str(exc)
+        return None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -178,6 +219,33 @@ def suite() -> tuple[Condition, ...]:
             out.append(Condition(f"steps-{round(100 * h)}cm-s{s}", (), World(terrain=terrain)))
     out.extend(_pushes())
     return tuple(out)
+
+
+def sensing_conditions() -> tuple[Condition, ...]:
+    """The extra sensing conditions of ``hopper robustness --sensing`` (not in :func:`suite`)."""
+    noise = [SensorNoise(scale=float(k), seed=SENSING_NOISE_SEED) for k in SENSING_NOISE_SCALES]
+    out = [
+        Condition(f"obs-noise-x{k}", (), World(sensor_noise=q))
+        for k, q in zip(SENSING_NOISE_SCALES, noise, strict=True)
+    ]
+    out += [Condition(f"delay-{ms}ms", (), World(delay=ms / 1000)) for ms in SENSING_DELAYS_MS]
+    return tuple(out)
+
+
+def sensing_description() -> dict[str, Any]:
+    """How the sensing conditions are stated, for the JSON of a measurement that has them."""
+    return {
+        "noise_scales": list(SENSING_NOISE_SCALES),
+        "noise_std_at_scale_1": list(SensorNoise().std),
+        "noise_seed": SENSING_NOISE_SEED,
+        "noise_rule": "at each sample the controller reads x_j + scale * std_j * n, n the "
+        "standard normal of hopper.sensing.standard_normal(seed, bits of the start, sample, j)",
+        "delays_ms": list(SENSING_DELAYS_MS),
+        "delay_rule": "the controls held from sample k are those computed at sample k - d "
+        "(d = delay / control period), those of t = 0 before",
+        "applies_to": "sampled controllers (control_period > 0); others: not applicable",
+        "in_suite_version": False,
+    }
 
 
 def suite_description() -> dict[str, Any]:

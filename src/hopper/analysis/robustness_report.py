@@ -17,7 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from hopper.analysis.pages import Block, to_html, to_markdown, write_text
-from hopper.analysis.robustness import SUITE_VERSION, Condition, run_suite, suite_description
+from hopper.analysis.robustness import (
+    SUITE_VERSION,
+    Condition,
+    run_suite,
+    sensing_description,
+    suite_description,
+)
 from hopper.analysis.ros import Evaluation, integrator_record, json_ready
 from hopper.analysis.stats import wilson_interval
 from hopper.integrate import CRITERIA
@@ -38,15 +44,17 @@ def measure_robustness(
     dt: float,
     workers: int,
     starts: dict[str, Any],
-    progress: Callable[[str, Condition, Evaluation], object] | None = None,
+    progress: Callable[[str, Condition, Evaluation | None], object] | None = None,
     integrator: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The JSON-ready document of every controller on every condition.
 
     From the first ``n`` frozen starts (``starts``: their description), at horizon ``horizon``
     [s] with RK4 step ``dt`` [s] on ``workers`` cores (0: all); ``progress`` is called with the
-    controller's label, the condition and its evaluation as each finishes.  ``integrator``:
-    the integrator keywords of :func:`hopper.analysis.robustness.run_suite` (default RK4).
+    controller's label, the condition and its evaluation as each finishes (``None``: the
+    condition does not apply to the controller, :meth:`Condition.not_applicable`, and is
+    recorded as such).  ``integrator``: the integrator keywords of
+    :func:`hopper.analysis.robustness.run_suite` (default RK4).
     """
     numerics = dict(integrator or {})
     t0 = time.perf_counter()
@@ -63,15 +71,27 @@ def measure_robustness(
         return report
 
     for nc in controllers:
-        run_suite(
-            nc.controller, conditions, n, horizon, dt, workers, reporter(nc.label),
-            integrator=numerics,
-        )  # fmt: skip
+        report = reporter(nc.label)
+        for cond in conditions:
+            why = cond.not_applicable(nc.controller)
+            if why is None:
+                run_suite(
+                    nc.controller, [cond], n, horizon, dt, workers, report, integrator=numerics
+                )
+                continue
+            results[nc.label][cond.name] = not_applicable_result(cond, why)
+            if progress is not None:
+                progress(nc.label, cond, None)
     wall = time.perf_counter() - t0
     prov = provenance()
+    sensing = any(c.kind == "sensing" for c in conditions)
     doc = {
         "command": "robustness",
-        "suite": {**suite_description(), "conditions": [c.to_dict() for c in conditions]},
+        "suite": {
+            **suite_description(),
+            **({"sensing": sensing_description()} if sensing else {}),
+            "conditions": [c.to_dict() for c in conditions],
+        },
         "config": {
             "n": n,
             "horizon": horizon,
@@ -109,6 +129,11 @@ def condition_result(cond: Condition, ev: Evaluation) -> dict[str, Any]:
     }
 
 
+def not_applicable_result(cond: Condition, why: str) -> dict[str, Any]:
+    """The JSON record of a condition that does not apply to a controller (no evaluation)."""
+    return {"condition": cond.name, "world": cond.world.to_dict(), "not_applicable": why}
+
+
 def _cell(s: dict[str, Any] | None) -> str:
     if s is None:
         return "–"
@@ -133,6 +158,14 @@ def page_blocks(doc: dict[str, Any]) -> list[Block]:
             f"ROS 90% the interval is [{100 * lo:.1f}, {100 * hi:.1f}].",
         ),
     ]
+    if any("not_applicable" in row for res in doc["results"].values() for row in res.values()):
+        blocks.append(
+            Block(
+                "para",
+                "n/a: the condition does not apply to the controller (observation noise and "
+                "delay act at the samples of a sampled controller, control_period > 0).",
+            )
+        )
     blocks += [
         Block("heading", "Summary: the nominal row and the worst condition of each kind"),
         Block(
@@ -147,10 +180,7 @@ def page_blocks(doc: dict[str, Any]) -> list[Block]:
             (
                 c["name"],
                 c["description"],
-                *(
-                    _cell(doc["results"][lab].get(c["name"], {}).get("criteria", {}).get(crit))
-                    for lab in labels
-                ),
+                *(_row_cell(doc["results"][lab].get(c["name"]), crit) for lab in labels),
             )
             for c in conditions
         )
@@ -160,6 +190,12 @@ def page_blocks(doc: dict[str, Any]) -> list[Block]:
         ]
     blocks.append(Block("image", "ROS per condition, 95% Wilson intervals", src=PICTURE))
     return blocks
+
+
+def _row_cell(res: dict[str, Any] | None, crit: str) -> str:
+    if res is not None and "not_applicable" in res:
+        return "n/a"
+    return _cell(None if res is None else res.get("criteria", {}).get(crit))
 
 
 def summary_rows(doc: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
@@ -177,7 +213,8 @@ def summary_rows(doc: dict[str, Any]) -> tuple[tuple[str, ...], ...]:
                 res = doc["results"][lab]
                 have = [n for n in names if crit in res.get(n, {}).get("criteria", {})]
                 if not have:
-                    cells.append("–")
+                    na = names and all("not_applicable" in res.get(n, {}) for n in names)
+                    cells.append("n/a" if na else "–")
                     continue
                 worst = min(have, key=lambda n: res[n]["criteria"][crit]["ros"])
                 cell = f"{100 * res[worst]['criteria'][crit]['ros']:.1f}%"

@@ -147,7 +147,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--concurrent", type=int, default=8,
         help="starts searched together in one simulation batch (speed only; default: 8)",
     )  # fmt: skip
-    add_model_options(p)
+    add_model_options(p, sensing=False)
     p.add_argument(
         "--out", default=None, metavar="DIR", help="output directory (default: out/ceiling_NAME)"
     )
@@ -226,6 +226,15 @@ def run(args: argparse.Namespace) -> int:
     settings = _settings_from_args(args)
     model = model_from_args(args)
     world = world_from_args(args)
+    if world.sensing:
+        option, value = (
+            ("--obs-noise", args.obs_noise) if world.sensor_noise is not None
+            else ("--delay", args.delay)
+        )  # fmt: skip
+        raise CLIError(
+            option, value, "is not supported by hopper ceiling: its searches restart the "
+            "controller from states along a run, where noise keyed to the start is not defined",
+        )  # fmt: skip
     nc = named_controller(args.controller, args.weights)
     if args.evaluation is not None and args.pool is not None:
         raise CLIError("--pool", args.pool, "give either --evaluation DIR or --pool N, not both")

@@ -33,6 +33,9 @@ from hopper.world import (
     PARAM_NAMES,
     World,
     changed_plant,
+    check_delay,
+    parse_delay,
+    parse_obs_noise,
     parse_param,
     parse_push,
     parse_terrain,
@@ -232,27 +235,33 @@ def output_lock(option: str, directory: Path) -> Iterator[Path]:
 # --------------------------------------------------------------------------- options
 
 
-def add_model_options(p: argparse.ArgumentParser) -> None:
+def add_model_options(p: argparse.ArgumentParser, *, sensing: bool = True) -> None:
     """``--preset``, ``--param NAME=VALUE`` (repeatable), ``--terrain SPEC``, ``--push T:DV``
-    (repeatable): the plant and the world around it (``spec/model.md`` §4, §11).
+    (repeatable), ``--obs-noise SCALE[,seed=S]``, ``--delay SECONDS``: the plant, the world
+    around it (``spec/model.md`` §4, §11) and what a sampled controller senses.
 
-    Read them with :func:`model_from_args` and :func:`world_from_args`.
+    Read them with :func:`model_from_args` and :func:`world_from_args`; ``sensing=False``: the
+    command takes ``--obs-noise`` and ``--delay`` only to refuse them, and says so in its help.
     """
     p.add_argument(
         "--preset",
         default="tedrake",
         help=f"plant parameters: one of {', '.join(PRESETS)} (default: tedrake)",
     )
-    add_disturbance_options(p)
+    add_disturbance_options(p, sensing=sensing)
 
 
-def add_disturbance_options(p: argparse.ArgumentParser, *, supported: bool = True) -> None:
-    """``--param``, ``--terrain``, ``--push`` alone (see :func:`add_model_options`).
+def add_disturbance_options(
+    p: argparse.ArgumentParser, *, supported: bool = True, sensing: bool = True
+) -> None:
+    """``--param``, ``--terrain``, ``--push``, ``--obs-noise``, ``--delay`` alone (see
+    :func:`add_model_options`).
 
     ``supported=False``: the command takes them only to refuse them (:func:`refuse_world_options`),
     and says so in its help.
     """
     later = "" if supported else " (not supported by this command yet)"
+    sensing_later = "" if supported and sensing else " (not supported by this command)"
     p.add_argument(
         "--param", action="append", default=None, metavar="NAME=VALUE",
         help="change one plant parameter of the preset, e.g. --param M=12 (repeatable; "
@@ -267,6 +276,19 @@ def add_disturbance_options(p: argparse.ArgumentParser, *, supported: bool = Tru
         "--push", action="append", default=None, metavar="T:DV",
         help="at T s every point of the robot gains DV m/s of horizontal velocity "
         f"(repeatable; model.md §11){later}",
+    )  # fmt: skip
+    p.add_argument(
+        "--obs-noise", default=None, metavar="SCALE[,seed=S]",
+        help="Gaussian noise on the state a sampled controller reads at each sample: SCALE "
+        "times 1 mm (x_ft, y_ft, r), 0.01 rad (theta, phi), 0.05 m/s (x_ft_dot, y_ft_dot, "
+        "r_dot), 0.1 rad/s (theta_dot, phi_dot), drawn from seed S (default 0) and each "
+        f"start; needs control_period > 0 (learned, robust, learned-com){sensing_later}",
+    )  # fmt: skip
+    p.add_argument(
+        "--delay", default=None, metavar="SECONDS",
+        help="actuation delay: the controls held from t are those computed from the state "
+        "at t - SECONDS (the first ones until then); a whole number of control periods of a "
+        f"sampled controller{sensing_later}",
     )  # fmt: skip
 
 
@@ -324,14 +346,54 @@ def world_from_args(args: argparse.Namespace) -> World:
             pushes.append(parse_push(push))
         except ValueError as exc:
             raise CLIError("--push", push, _allowed("--push", push, str(exc))) from None
-    if terrain is None and not pushes:
+    noise_text = getattr(args, "obs_noise", None)
+    noise = None
+    if noise_text is not None:
+        try:
+            noise = parse_obs_noise(noise_text)
+        except ValueError as exc:
+            message = _allowed("--obs-noise", noise_text, str(exc))
+            raise CLIError("--obs-noise", noise_text, message) from None
+    delay_text = getattr(args, "delay", None)
+    try:
+        delay = 0.0 if delay_text is None else parse_delay(str(delay_text))
+    except ValueError as exc:
+        text = str(delay_text)
+        raise CLIError("--delay", text, _allowed("--delay", text, str(exc))) from None
+    if terrain is None and not pushes and noise is None and delay == 0.0:
         return FLAT
-    return World(terrain=terrain, pushes=tuple(pushes))
+    return World(terrain=terrain, pushes=tuple(pushes), sensor_noise=noise, delay=delay)
+
+
+def check_world_controller(
+    args: argparse.Namespace, world: World, controller: Controller, label: str
+) -> None:
+    """Raise :class:`CLIError` naming ``--obs-noise`` or ``--delay`` if ``controller`` (called
+    ``label``) cannot have them: it is not sampled, or the delay is not a whole number of its
+    control periods."""
+    if not world.sensing:
+        return
+    period = float(getattr(controller, "control_period", 0.0))
+    noisy = world.sensor_noise is not None
+    option, value = ("--obs-noise", args.obs_noise) if noisy else ("--delay", args.delay)
+    if not period > 0:
+        raise CLIError(
+            option, value, f"needs a sampled controller (control_period > 0); {label} evaluates "
+            "at every stage",
+        )  # fmt: skip
+    try:
+        check_delay(world.delay, period)
+    except ValueError:
+        raise CLIError(
+            "--delay", args.delay, f"must be a whole number of {label}'s control period "
+            f"{period:g} s",
+        ) from None  # fmt: skip
 
 
 def refuse_world_options(args: argparse.Namespace, command: str, where: str) -> None:
-    """Raise :class:`CLIError` if ``--param``, ``--push`` or a ``--terrain`` other than flat was
-    given: ``command`` does not support them yet (``where``: what it runs on instead)."""
+    """Raise :class:`CLIError` if ``--param``, ``--push``, ``--obs-noise``, ``--delay`` or a
+    ``--terrain`` other than flat was given: ``command`` does not support them yet (``where``:
+    what it runs on instead)."""
     why = f"is not supported by hopper {command} yet; {where}"
     for option, values in (
         ("--param", getattr(args, "param", None)),
@@ -339,6 +401,12 @@ def refuse_world_options(args: argparse.Namespace, command: str, where: str) -> 
     ):
         if values:
             raise CLIError(option, values[0], why)
+    for option, value in (
+        ("--obs-noise", getattr(args, "obs_noise", None)),
+        ("--delay", getattr(args, "delay", None)),
+    ):
+        if value is not None:
+            raise CLIError(option, value, why)
     terrain = getattr(args, "terrain", None)
     if terrain is not None and terrain.strip() != "flat":
         raise CLIError("--terrain", terrain, why)

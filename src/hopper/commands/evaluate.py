@@ -23,6 +23,7 @@ from hopper.commands.common import (
     add_model_options,
     add_success_option,
     check_output_dir,
+    check_world_controller,
     model_from_args,
     positive_float,
     world_from_args,
@@ -88,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     world = world_from_args(args)
     a = named_controller(args.controller, args.weights)
     b = controller_from_spec(args.compare, option="--compare") if args.compare else None
+    for nc in (a,) if b is None else (a, b):
+        check_world_controller(args, world, nc.controller, nc.label)
     horizons = _horizons(args)
     check_numerics(args, horizons[:1])
     check_numerics(args, horizons[1:], horizon_option="--horizons")
@@ -150,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
     plant = f"preset {args.preset}" + ("" if not args.param else f" with {', '.join(args.param)}")
     disturbed = "" if world.nominal else f"; terrain {world.terrain_spec()}"
     disturbed += "".join(f", push {q.spec()}" for q in world.pushes)
+    disturbed += f", {world.sensing_text()}" if world.sensing else ""
     print(f"hopper evaluate: {starts.title}; {numerics}; {plant}{disturbed}")
     for nc, ev in evaluations:
         print("\n".join(format_evaluation(nc.label, ev)))

@@ -22,6 +22,7 @@ from hopper.commands.common import (
     add_success_option,
     check_count,
     check_output_dir,
+    check_world_controller,
     model_from_args,
     positive_float,
     world_from_args,
@@ -71,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
     world = world_from_args(args)
     a = named_controller(args.controller, args.weights)
     b = controller_from_spec(args.compare, option="--compare") if args.compare else None
+    for nc in (a,) if b is None else (a, b):
+        check_world_controller(args, world, nc.controller, nc.label)
     try:
         grid = parse_grid(args.grid)
     except ValueError:

@@ -28,6 +28,7 @@ from hopper.commands.common import (
     check_horizon,
     check_output_file,
     check_workers,
+    check_world_controller,
     controller_errors,
     model_from_args,
     param_changes_from_args,
@@ -375,6 +376,7 @@ def check_run_options(
     model = model_from_args(args)
     world = world_from_args(args)
     controller = resolve_controller(args.controller, args.weights)
+    check_world_controller(args, world, controller, args.controller)
     # Starts outside the paper's distribution are allowed (warned once everything else is valid).
     lo, hi = HIP_ANGLE_RANGE
     if not lo <= args.hip_angle <= hi:

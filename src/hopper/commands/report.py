@@ -16,6 +16,7 @@ from hopper.commands.common import (
     add_success_option,
     check_count,
     check_output_dir,
+    check_world_controller,
     model_from_args,
     warn,
     world_from_args,
@@ -80,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError("--controllers", args.controllers, "name at least one controller")
     named = [controller_from_spec(s, option="--controllers") for s in specs]
     labels = [nc.label for nc in named]
+    for nc in named:
+        check_world_controller(args, world, nc.controller, nc.label)
     if len(set(labels)) != len(labels):
         raise CLIError("--controllers", args.controllers, "each controller may appear only once")
     horizons = parse_horizons(args.horizons)

@@ -8,7 +8,9 @@ condition.  Writes under ``--out``: ``robustness.json`` (suite version; per cont
 condition the successes, ROS and Wilson interval under com, clear and upright, the plant and
 the world; the configuration), ``robustness.md`` and ``robustness.html`` (tables: conditions x
 controllers) and ``robustness.png``.  One line per finished (controller, condition) goes to
-stderr.
+stderr.  ``--sensing`` adds four conditions outside the frozen suite: observation noise at 1 and
+2 times the documented deviations, and actuation delays of 10 and 20 ms; they apply to sampled
+controllers only and are reported as not applicable (n/a) for the others.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hopper.analysis.robustness import Condition, select_conditions
+from hopper.analysis.robustness import Condition, select_conditions, sensing_conditions, suite
 from hopper.analysis.robustness_report import (
     JSON_FILE,
     PICTURE,
@@ -78,6 +80,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "random-*, M*; default: all 41)",
     )  # fmt: skip
     p.add_argument(
+        "--sensing", action="store_true",
+        help="also the sensing conditions, outside the frozen suite: obs-noise-x1, "
+        "obs-noise-x2 (Gaussian noise on the sampled state), delay-10ms, delay-20ms "
+        "(actuation delay); n/a for controllers that are not sampled",
+    )  # fmt: skip
+    p.add_argument(
         "--merge", action="append", default=None, metavar="DIR",
         help="instead of measuring: put the controllers of earlier measurements (their --out "
         "directories, same suite, n, horizon and dt) side by side; repeatable",
@@ -134,8 +142,21 @@ def _controllers(specs: list[str]) -> list[NamedController]:
 
 
 def _progress_line(
-    k: int, total: int, label: str, cond: Condition, ev: Evaluation, t0: float
+    k: int,
+    total: int,
+    label: str,
+    cond: Condition,
+    ev: Evaluation | None,
+    t0: float,
+    why: str | None = None,
 ) -> None:
+    if ev is None:
+        print(
+            f"hopper robustness: [{k}/{total}] {label} {cond.name}: not applicable ({why})",
+            file=sys.stderr,
+            flush=True,
+        )
+        return
     crits = "  ".join(f"{c} {100 * ev.criterion_summary(c)['ros']:5.1f}%" for c in CRITERIA)
     print(
         f"hopper robustness: [{k}/{total}] {label} {cond.name}: {crits} "
@@ -159,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
     horizon = positive_float("--horizon", args.horizon)
     check_numerics(args, (horizon,))
     try:
-        conditions = select_conditions(args.conditions)
+        pool = suite() + (sensing_conditions() if args.sensing else ())
+        conditions = select_conditions(args.conditions, pool)
     except ValueError as exc:
         raise CLIError("--conditions", args.conditions, str(exc)) from None
     out = check_output_dir("--out", args.out, command="robustness")
@@ -183,10 +205,13 @@ def _measure(
     t0 = time.perf_counter()
     done = 0
 
-    def progress(label: str, cond: Condition, ev: Evaluation) -> None:
+    by_label = {nc.label: nc.controller for nc in controllers}
+
+    def progress(label: str, cond: Condition, ev: Evaluation | None) -> None:
         nonlocal done
         done += 1
-        _progress_line(done, total, label, cond, ev, t0)
+        why = cond.not_applicable(by_label[label]) if ev is None else None
+        _progress_line(done, total, label, cond, ev, t0, why)
 
     doc = measure_robustness(
         controllers, conditions, args.n, horizon, args.dt, args.workers, starts, progress,

@@ -35,6 +35,7 @@ def format_summary(run: Drop) -> str:
             f"terrain {o.world.terrain_spec()}",
         ]
         parts.append(f"pushes {pushes}" if pushes else "")
+        parts.append(o.world.sensing_text())
         lines.append("  " + "; ".join(x for x in parts if x))
     if s["fell"]:
         lines.append(f"  fell at t_fall = {s['t_fall']:.4f} s (cause: {s['cause']})")

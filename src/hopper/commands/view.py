@@ -97,6 +97,11 @@ def run(args: argparse.Namespace) -> int:
             "DIR", args.dir, f"its map was made on {world.get('terrain_spec', 'terrain')} with "
             f"{len(world.get('pushes') or [])} push(es); the page replays flat ground only"
         )  # fmt: skip
+    if world.get("sensor_noise") or world.get("delay"):
+        raise CLIError(
+            "DIR", args.dir, "its map was made with observation noise or a delay; the page "
+            "replays exact, immediate sensing only",
+        )  # fmt: skip
     try:
         model = ModelParams(**base.config["model"]) if base.config.get("model") else ModelParams()
     except (TypeError, ValueError) as exc:

@@ -48,6 +48,14 @@ with :class:`hopper.controllers.HeldControls`); there is no second copy of the p
 The environment samples the policy every ``control_dt`` (default 1 ms, ten RK4 sub-steps of
 ``sim_dt = 1e-4`` s), whereas the paper's network is evaluated at every integrator stage; a
 policy learned here is a sampled-data controller.
+
+A ``world`` with observation noise or a delay (:class:`hopper.world.SensorNoise`,
+``World.delay``, a whole number ``d`` of control steps) changes what the policy sees, as the
+kernels do for a sampled controller (:mod:`hopper.sensing`): the observation after ``k``
+control steps is that of the state at step ``max(k - d, 0)`` plus the noise of that sample,
+drawn from the seed, the episode's start and the sample index, so a policy stepped here sees
+the noise it sees as an :class:`hopper.controllers.MlpController` in the simulator.  The
+plant, the reward and ``state`` are not affected.
 """
 
 from __future__ import annotations
@@ -79,6 +87,7 @@ from hopper.integrate import (
 )
 from hopper.params import N_PARAMS, ModelParams
 from hopper.params import preset as preset_params
+from hopper.sensing import noisy_states
 from hopper.state import N_STATE
 from hopper.world import FLAT, N_CELLS, World, pack
 
@@ -147,7 +156,9 @@ class HopperEnvConfig:
     upright_bonus : extra reward per second of a control step spent inside the ``upright``
         bounds (0: the paper's reward alone).
     success : thresholds of the ``upright`` criterion (metric.md §2).
-    world : terrain and pushes of every episode (model.md §11; pushes at whole control steps).
+    world : terrain and pushes of every episode (model.md §11; pushes at whole control steps),
+        and the noise and delay of the observations (the delay a whole number of control
+        steps; see the module docstring).
     randomize : a new plant, terrain and push for every episode (domain randomisation), drawn
         from the episode's generator around the base plant and ``world``'s terrain; ``None``:
         off.
@@ -244,6 +255,14 @@ class HopperEnvConfig:
                     f"{name}={getattr(self, name)!r} must be (low, high), finite, low < high"
                 )
             object.__setattr__(self, name, v)
+        if self.world.delay > 0:
+            try:
+                horizon_steps(self.world.delay, self.control_dt)
+            except ValueError:
+                raise ValueError(
+                    f"delay={self.world.delay!r} s must be a whole number of control_dt="
+                    f"{self.control_dt!r} steps"
+                ) from None
         for q in self.world.pushes:
             try:
                 horizon_steps(q.time, self.control_dt)
@@ -444,6 +463,23 @@ class HopperBatch:
         for j, (k, dv) in enumerate(self._fixed_pushes):
             self._push_step[:, j] = k
             self._push_dv[:, j] = dv
+        # Sensing (hopper.sensing): each row's start keys its noise; the observations of the
+        # last d + 1 samples are kept for the delay.
+        world = config.world
+        self._sensing = world.sensing
+        self._noise = world.sensor_noise
+        self._delay_steps = horizon_steps(world.delay, config.control_dt) if world.delay else 0
+        if self._sensing:
+            self._starts = np.zeros((self.n, N_STATE))
+            self._seen = np.zeros((self.n, self._delay_steps + 1, len(OBSERVATION_NAMES)))
+
+    def _record_observations(self, r: np.ndarray) -> None:
+        """Keep the sensed observations of rows ``r`` at their current sample."""
+        x = self.states[r]
+        k = self.steps[r]
+        if self._noise is not None:
+            x = noisy_states(x, self._starts[r], k, self._noise.seed, self._noise.deviations())
+        self._seen[r, k % (self._delay_steps + 1)] = observe(x)
 
     def _rows(self, rows: np.ndarray | None) -> np.ndarray:
         if rows is None:
@@ -484,6 +520,9 @@ class HopperBatch:
         self.min_body_height[r] = np.inf
         self.t_clear[r] = np.inf
         self.t_not_upright[r] = -np.inf
+        if self._sensing:
+            self._starts[r] = x
+            self._record_observations(r)
 
     def _set_world(self, i: int, episode: EpisodeWorld | None) -> None:
         if episode is None:
@@ -522,7 +561,11 @@ class HopperBatch:
         return ok & (t >= window - 1e-12)
 
     def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """Observations (k, 9) of ``rows`` (default all)."""
+        """Observations (k, 9) of ``rows`` (default all); with noise or a delay, as sensed."""
+        if self._sensing:
+            r = self._rows(rows)
+            k = np.maximum(self.steps[r] - self._delay_steps, 0)
+            return self._seen[r, k % (self._delay_steps + 1)].copy()
         return observe(self.states if rows is None else self.states[self._rows(rows)])
 
     def step(
@@ -593,6 +636,8 @@ class HopperBatch:
         self.min_body_height[sel] = res.min_body_height
         self.done[sel] = fell | truncated
         self.simulated_time += float(res.reward_plain.sum())
+        if self._sensing:
+            self._record_observations(np.arange(self.n)[sel])
         return reward, fell, truncated
 
 
