@@ -8,6 +8,7 @@ rollout buffer) and in PPO's gradient steps.  Shares, not seconds, are the figur
 the machine is shared.  Usage::
 
     python benchmarks/bench_ppo.py [--sim-seconds 1200] [--n-envs 64] [--sim-dt 2e-4]
+                                   [--integrator rk4|adaptive]
 """
 
 from __future__ import annotations
@@ -34,11 +35,15 @@ def main() -> None:
     p.add_argument("--n-envs", type=int, default=64)
     p.add_argument("--sim-dt", type=float, default=2e-4)
     p.add_argument("--n-epochs", type=int, default=5)
+    p.add_argument(
+        "--integrator", choices=("rk4", "adaptive"), default="rk4",
+        help="the environment's integrator (adaptive: the event-locating one at its defaults)",
+    )  # fmt: skip
     args = p.parse_args()
     settings = PPOSettings(
         sim_seconds=args.sim_seconds, n_envs=args.n_envs, n_steps=64, batch_size=1024,
         n_epochs=args.n_epochs, sim_dt=args.sim_dt, horizon=10.0, gamma=0.995,
-        terminate_on="clear", upright_bonus=1.0, log_std_init=-2.0,
+        terminate_on="clear", upright_bonus=1.0, log_std_init=-2.0, integrator=args.integrator,
     )  # fmt: skip
     # Compile the kernel (or load its cache) and import torch before timing.
     train_ppo(PPOSettings(sim_seconds=2.56, n_envs=4, n_steps=32, batch_size=64, n_epochs=1))
@@ -53,7 +58,8 @@ def main() -> None:
     rollout = _cumulative(st, "collect_rollouts")
     grads = _cumulative(st, "train")
     print(
-        f"PPO, {args.n_envs} hoppers, sim_dt {args.sim_dt:g} s, {args.n_epochs} epochs: "
+        f"PPO, {args.n_envs} hoppers, {args.integrator} (sim_dt {args.sim_dt:g} s), "
+        f"{args.n_epochs} epochs: "
         f"{record['simulated_seconds']:.0f} simulated s in {wall:.1f} s wall "
         f"({record['simulated_seconds'] / wall:.0f} simulated s per s)"
     )
