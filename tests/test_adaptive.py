@@ -208,6 +208,30 @@ def _events_log(x0: np.ndarray, controller, horizon: float):  # type: ignore[no-
     return out["event_time"][0], ids[ids >= 0], out
 
 
+def test_a_run_continues_from_its_next_step() -> None:
+    """``initial_step`` only changes where the step size starts: None is 0 (a fresh start at
+    1e-4 s) bit for bit, and a run cut in two halves that hands ``next_step`` on takes fewer
+    steps for its second half than a fresh restart and ends where the whole run ends."""
+    X = _starts()[:3]
+    c = RaibertController()
+    kw = dict(integrator="adaptive", horizon=0.5)
+    plain = simulate(X, c, **kw)  # type: ignore[arg-type]
+    zero = simulate(X, c, initial_step=np.zeros(3), **kw)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(plain.final_state, zero.final_state)
+    np.testing.assert_array_equal(plain.steps, zero.steps)
+    assert plain.next_step is not None and (plain.next_step > 1e-4).all()
+    whole = simulate(X, c, integrator="adaptive", horizon=1.0)
+    carried = simulate(plain.final_state, c, initial_step=plain.next_step, **kw)  # type: ignore[arg-type]
+    fresh = simulate(plain.final_state, c, **kw)  # type: ignore[arg-type]
+    assert carried.steps is not None and fresh.steps is not None
+    assert (carried.steps < fresh.steps).all()
+    np.testing.assert_allclose(carried.final_state, whole.final_state, rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="initial_step"):
+        simulate(X, c, horizon=0.5, initial_step=np.zeros(3))
+    with pytest.raises(ValueError, match="initial_step"):
+        simulate(X, c, initial_step=np.full(3, -1.0), **kw)  # type: ignore[arg-type]
+
+
 def _starts() -> np.ndarray:
     rng = np.random.default_rng(3)
     phi = rng.uniform(-0.6, 0.6, 6)

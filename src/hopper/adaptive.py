@@ -795,6 +795,7 @@ def _adaptive_one(
     t_upright,
     ev_t,
     ev_id,
+    h0,
 ):  # type: ignore[no-untyped-def]
     """Integrate one trajectory with events.
 
@@ -804,7 +805,11 @@ def _adaptive_one(
     hold of a sampled controller (0: evaluated at every stage).  ``traj`` (K, 12) receives the
     dense output at multiples of ``record_dt``; ``ev_t``, ``ev_id`` (L,) the first L switches.
 
-    Returns ``(t_fall, cause, shaped, min_body, mode, fell, t_clear, accepted, evaluations)``.
+    ``h0`` [s] is the first step to try (0: 1e-4 s), e.g. the step a previous run of the
+    same trajectory ended with.
+
+    Returns ``(t_fall, cause, shaped, min_body, mode, fell, t_clear, accepted, evaluations,
+    next_step)``; ``next_step`` [s] is the step the run would have tried next.
     """
     n = N_AUG
     rtol = tol[0]
@@ -878,7 +883,7 @@ def _adaptive_one(
         for j in range(12):
             x_out[j] = x[j]
         c = _CAUSE_COM if y_com <= 0.0 else _CAUSE_BODY
-        return 0.0, c, 0.0, clear_min, mode_out, True, t_clear, 0, 0
+        return 0.0, c, 0.0, clear_min, mode_out, True, t_clear, 0, 0, 0.0
     next_rec = 1
     n_sample = 0
     next_sample = period if held else math.inf
@@ -892,7 +897,7 @@ def _adaptive_one(
     nfev = 1
     n_att = 0
     n_acc = 0
-    h = min(max_step, 1e-4)
+    h = min(max_step, h0) if h0 > 0.0 else min(max_step, 1e-4)
     cause = _CAUSE_NONE
     fell = False
     t_fall = horizon
@@ -1187,20 +1192,20 @@ def _adaptive_one(
     for j in range(12):
         x_out[j] = x[j]
     mode_out = md[MD_PHASE] if kind == KIND_RAIBERT_SM else update_mode(kind, 0, x, p)
-    return t_fall, cause, x[12], clear_min, mode_out, fell, t_clear, n_acc, nfev
+    return t_fall, cause, x[12], clear_min, mode_out, fell, t_clear, n_acc, nfev, h
 
 
 @njit(cache=True)
 def _run_row(b, inputs, outputs):  # type: ignore[no-untyped-def]
     """Simulate row ``b`` of a batch packed by :func:`run_adaptive`."""
     (X0, kind, gains, W, widx, netspec, n_hidden, period, P, pidx, horizon, tol, rw, wt,
-     win_lo, win_hi, stops, stop_clear, record_dt) = inputs  # fmt: skip
+     win_lo, win_hi, stops, stop_clear, record_dt, H0) = inputs  # fmt: skip
     (traj, t_fall, cause, shaped, clear, x_final, mode_final, fell, t_clear, t_upright, steps,
-     evals, ev_t, ev_id) = outputs  # fmt: skip
+     evals, ev_t, ev_id, next_step) = outputs  # fmt: skip
     r = _adaptive_one(
         X0[b], kind, gains, W[widx[b]], netspec, n_hidden, period, P[pidx[b]], horizon, tol, rw, wt,
         win_lo, win_hi, stops, stop_clear, record_dt, traj[b], x_final[b], t_upright[b],
-        ev_t[b], ev_id[b],
+        ev_t[b], ev_id[b], H0[b],
     )  # fmt: skip
     t_fall[b] = r[0]
     cause[b] = r[1]
@@ -1211,6 +1216,7 @@ def _run_row(b, inputs, outputs):  # type: ignore[no-untyped-def]
     t_clear[b] = r[6]
     steps[b] = r[7]
     evals[b] = r[8]
+    next_step[b] = r[9]
 
 
 @njit(cache=True)
@@ -1245,6 +1251,7 @@ def run_adaptive(
     threads: int,
     settings: AdaptiveSettings,
     n_events: int = 0,
+    initial_step: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Run a packed batch (``X0`` (B, 12)) through the event-locating kernel.
 
@@ -1253,7 +1260,9 @@ def run_adaptive(
 
     ``windows`` are the upright horizons [s] (windows ``[T - window, T]``), ``n_rec`` the
     number of recorded samples at multiples of ``record_dt`` [s], ``n_events`` how many
-    switches per row to log (``ev_t``, ``ev_id``).  Returns the output arrays by name.
+    switches per row to log (``ev_t``, ``ev_id``), ``initial_step`` (B,) the first step [s] to
+    try per row (0 or None: 1e-4 s; e.g. ``next_step`` of the run that brought the row here).
+    Returns the output arrays by name.
     """
     B = X0.shape[0]
     hs = np.asarray(windows, dtype=np.float64)
@@ -1261,6 +1270,12 @@ def run_adaptive(
     win_lo = np.maximum(hs - window, 0.0)
     stops = np.unique(np.concatenate([win_lo[win_lo > 0.0], win_hi[win_hi > 0.0], [horizon]]))
     stops = np.ascontiguousarray(stops[stops <= horizon])
+    if initial_step is None:
+        H0 = np.zeros(B)
+    else:
+        H0 = np.ascontiguousarray(np.asarray(initial_step, dtype=np.float64).reshape(-1))
+        if H0.shape != (B,) or not (np.isfinite(H0).all() and (H0 >= 0.0).all()):
+            raise ValueError(f"initial_step must be ({B},) finite steps >= 0 [s]")
     out = {
         "trajectory": np.full((B, n_rec, 12), np.nan),
         "t_fall": np.empty(B),
@@ -1276,17 +1291,18 @@ def run_adaptive(
         "evaluations": np.empty(B, dtype=np.int64),
         "event_time": np.full((B, n_events), np.nan),
         "event_id": np.full((B, n_events), -1, dtype=np.int64),
+        "next_step": np.empty(B),
     }
     inputs = (
         X0, controller.kind, controller.gains_array(), W, widx, controller.netspec_array(),
         controller.n_hidden, float(period), params, plant_index, float(horizon),
         settings.to_array(),
-        reward, watch, win_lo, win_hi, stops, bool(stop_clear), float(record_dt),
+        reward, watch, win_lo, win_hi, stops, bool(stop_clear), float(record_dt), H0,
     )  # fmt: skip
     outputs = tuple(
         out[k] for k in ("trajectory", "t_fall", "cause", "shaped", "clear", "final_state",
                          "final_mode", "fell", "t_clear", "t_upright", "steps", "evaluations",
-                         "event_time", "event_id")
+                         "event_time", "event_id", "next_step")
     )  # fmt: skip
     run_batch(_run_serial, _run_threaded, inputs, outputs, threads=threads)
     return out

@@ -130,6 +130,8 @@ class SimulationResult:
     integrator : ``"rk4"`` (fixed step ``dt``) or ``"adaptive"`` (:mod:`hopper.adaptive`).
     steps, evaluations : (B,) accepted steps and vector-field evaluations per trajectory
         (``adaptive`` only, else None).
+    next_step : (B,) the step [s] the adaptive integrator would have tried next, to start a
+        continuation of the run with (``initial_step``; ``adaptive`` only, else None).
     """
 
     t_fall: np.ndarray
@@ -151,6 +153,7 @@ class SimulationResult:
     integrator: str = "rk4"
     steps: np.ndarray | None = None
     evaluations: np.ndarray | None = None
+    next_step: np.ndarray | None = None
 
     def failure_time(self, criterion: str, horizon: float | None = None) -> np.ndarray:
         """First violation [s] of ``criterion`` on ``[0, horizon]`` per trajectory (``inf``: none).
@@ -449,6 +452,7 @@ def simulate(
     atol: float | None = None,
     max_step: float | None = None,
     adaptive: Any = None,
+    initial_step: np.ndarray | None = None,
 ) -> SimulationResult:
     """Simulate a batch of starts under one controller (or one population of networks).
 
@@ -487,6 +491,9 @@ def simulate(
         ``adaptive``, ``dt`` is only the grid of the horizon, the windows and the recording
         (``record_every`` samples the dense output every ``record_every * dt`` seconds), and a
         sampled controller's period is used as is.
+    initial_step : (B,) adaptive only: the first step [s] to try per trajectory (0: 1e-4 s), e.g.
+        ``next_step`` of the run this one continues; it changes the steps taken, not the
+        accuracy asked for.
 
     Returns
     -------
@@ -537,10 +544,12 @@ def simulate(
         return _simulate_adaptive(
             X0, controller, W, widx, P, pidx, reward, success, hs, stop_on, float(dt), n_steps,
             int(record_every), n_rec, threads, period, single,
-            _adaptive_settings(adaptive, rtol, atol, max_step),
+            _adaptive_settings(adaptive, rtol, atol, max_step), initial_step,
         )  # fmt: skip
-    if rtol is not None or atol is not None or max_step is not None or adaptive is not None:
-        raise ValueError("rtol, atol, max_step and adaptive apply to integrator='adaptive' only")
+    if any(v is not None for v in (rtol, atol, max_step, adaptive, initial_step)):
+        raise ValueError(
+            "rtol, atol, max_step, adaptive and initial_step apply to integrator='adaptive' only"
+        )
     traj = np.full((B, n_rec, N_STATE), np.nan)
     t_fall = np.empty(B)
     cause = np.empty(B, dtype=np.int8)
@@ -676,6 +685,7 @@ def _simulate_adaptive(
     period: float,
     single: bool,
     settings: Any,
+    initial_step: np.ndarray | None,
 ) -> SimulationResult:
     """The ``integrator="adaptive"`` branch of :func:`simulate` (same outputs)."""
     from hopper.adaptive import run_adaptive
@@ -687,7 +697,7 @@ def _simulate_adaptive(
         watch=np.array([success.max_body_angle, success.max_com_speed]),
         windows=[horizon_steps(T, dt) * dt for T in hs], window=success.window,
         stop_clear=stop_on == "clear", record_dt=record_every * dt, n_rec=n_rec,
-        threads=threads, settings=settings,
+        threads=threads, settings=settings, initial_step=initial_step,
     )  # fmt: skip
     t_fall = out["t_fall"]
     result = SimulationResult(
@@ -710,6 +720,7 @@ def _simulate_adaptive(
         integrator="adaptive",
         steps=out["steps"],
         evaluations=out["evaluations"],
+        next_step=out["next_step"],
     )
     return _squeeze(result) if single else result
 

@@ -440,6 +440,9 @@ class HopperBatch:
         self.states = np.zeros((self.n, N_STATE))
         self.steps = np.zeros(self.n, dtype=np.int64)
         self.done = np.ones(self.n, dtype=np.bool_)
+        # Under the adaptive integrator each control step continues from the step size the
+        # last one ended with (0: a fresh start at 1e-4 s) instead of growing it again.
+        self._next_step = np.zeros(self.n)
         self.t_fall = np.full(self.n, np.inf)
         self.cause = np.zeros(self.n, dtype=np.int8)
         self.min_body_height = np.full(self.n, np.inf)
@@ -514,6 +517,7 @@ class HopperBatch:
                 self._set_world(int(i), ew)
         self.states[r] = x
         self.steps[r] = 0
+        self._next_step[r] = 0.0
         self.done[r] = False
         self.t_fall[r] = np.inf
         self.cause[r] = CAUSE_NONE
@@ -616,7 +620,10 @@ class HopperBatch:
             stop_on=cfg.terminate_on,
             integrator=cfg.integrator,
             adaptive=cfg.adaptive,
+            **({"initial_step": self._next_step[sel]} if cfg.integrator == "adaptive" else {}),
         )
+        if res.next_step is not None:
+            self._next_step[sel] = res.next_step
         fell = res.fell
         steps = self.steps[sel] + 1
         t0 = (steps - 1) * cfg.control_dt
