@@ -348,3 +348,32 @@ def test_workers_and_the_dask_backend_give_the_bits_of_one_worker(
     run = json.loads((out / "config.json").read_text())["config"]["run"]
     assert (run["backend"], run["workers"]) == (backend, int(workers))
     assert_same_run(one_worker, out)
+
+
+def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> None:
+    """``eval.integrator = "adaptive"`` runs the report's evaluation with the event-located
+    integrator: recorded in the configuration and the report, and its ROS is what a direct
+    adaptive evaluation of the learned weights gives; under the default ``rk4`` the
+    configuration carries no integrator keys for the evaluation, as earlier runs did."""
+    from hopper.analysis.ros import evaluate_controller
+    from hopper.controllers import NetworkController
+    from hopper.evalset import first_frozen_starts
+    from hopper.weights import load_controller
+
+    out = tmp_path / "a"
+    assert main(["train", "--config", SMOKE, *TINY, "--set", "budget.max_simulations=1",
+                 "--set", "eval.n=4", "--set", "eval.integrator=adaptive",
+                 "--backend", "serial", "--out", str(out)]) == 0  # fmt: skip
+    cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text())["config"])
+    assert cfg.eval.integrator == "adaptive"
+    report = json.loads((out / "report.json").read_text())
+    assert report["eval"]["integrator"] == "adaptive"
+    learned = load_controller(out / "learned.npz")
+    assert isinstance(learned, NetworkController)
+    ev = evaluate_controller(
+        learned, first_frozen_starts(4, cfg.model_params()).states, model=cfg.model_params(),
+        horizons=(cfg.eval.horizon,), criterion=cfg.eval.success, integrator="adaptive",
+        rtol=cfg.eval.rtol, atol=cfg.eval.atol,
+    )  # fmt: skip
+    assert report["results"]["learned"]["rmst"] == ev.summary()["rmst"]
+    assert not {"integrator", "rtol", "atol"} & set(load_config(SMOKE).to_dict()["eval"])

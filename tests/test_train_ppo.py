@@ -39,6 +39,30 @@ def test_a_ppo_run_writes_its_directory_and_resumes(tmp_path: Path, capsys) -> N
     assert "ppo.n_envs" in capsys.readouterr().err
 
 
+def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> None:
+    """``eval.integrator = "adaptive"`` evaluates the trained policy with the event-located
+    integrator (the report says so, and its figures are those of a direct evaluation); under
+    the default ``rk4`` the configuration has no integrator keys, as before."""
+    from hopper.analysis.ros import evaluate_controller
+    from hopper.evalset import first_frozen_starts
+
+    out = tmp_path / "run"
+    assert main(["train", "--config", SMOKE, "--out", str(out), "--set", "eval.n=3",
+                 "--set", "eval.integrator=adaptive", "--set", "eval.rtol=1e-6"]) == 0  # fmt: skip
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["eval"]["integrator"] == "adaptive" and config["eval"]["rtol"] == 1e-6
+    report = json.loads((out / "report.json").read_text())
+    assert report["eval"]["integrator"] == "adaptive" and report["eval"]["rtol"] == 1e-6
+    ev = evaluate_controller(
+        load_controller(out / "best.npz"), first_frozen_starts(3).states,
+        horizons=tuple(report["eval"]["horizons"]), criterion="upright", integrator="adaptive",
+        rtol=1e-6, atol=1e-9,
+    )  # fmt: skip
+    assert report["results"]["learned"]["rmst"] == pytest.approx(ev.summary()["rmst"], abs=0)
+    plain = ppo_config_from_dict({"schedule": {"method": "ppo"}}).to_dict()
+    assert not {"integrator", "rtol", "atol"} & set(plain["eval"])
+
+
 def test_the_same_seed_trains_the_same_policy(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
     for out in (a, b):
@@ -58,6 +82,8 @@ def test_the_same_seed_trains_the_same_policy(tmp_path: Path) -> None:
         ({"schedule": {"method": "ppo"}, "ppo": {"seed": 3}}, "ppo.seed"),
         ({"schedule": {"method": "ppo"}, "eval": {"success": "spinning"}}, "eval.success"),
         ({"schedule": {"method": "ppo"}, "eval": {"n": 0}}, "eval.n"),
+        ({"schedule": {"method": "ppo"}, "eval": {"integrator": "euler"}}, "eval.integrator"),
+        ({"schedule": {"method": "ppo"}, "eval": {"rtol": 0.0}}, "eval.rtol"),
         ({"schedule": {"method": "ppo"}, "line_search": {}}, "line_search"),
         ({"schedule": {"method": "ppo"}, "run": {"workers": 2}}, "run.workers"),
     ],

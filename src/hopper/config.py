@@ -263,6 +263,18 @@ class EvalSection:
         doc="success criterion of the report's headline (metric.md §2); all three are reported",
         choices=("com", "clear", "upright"),
     )
+    integrator: str = _f(
+        "rk4", doc="integrator of the evaluation (adaptive: dt is only its grid)",
+        choices=("rk4", "adaptive"),
+    )  # fmt: skip
+    rtol: float = _f(1e-7, doc="adaptive integrator: relative tolerance", min_exclusive=0.0)
+    atol: float = _f(1e-9, doc="adaptive integrator: absolute tolerance", min_exclusive=0.0)
+
+    def integrator_options(self) -> dict[str, Any]:
+        """Keywords of :func:`hopper.analysis.ros.evaluate_controller` for the integrator."""
+        if self.integrator == "rk4":
+            return {}
+        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
 
 
 _SIMPLEX_PRESETS = ("", "loose", "strict")
@@ -342,6 +354,11 @@ class TrainConfig:
                     d.update(v)
                 else:
                     d[g.name] = list(v) if isinstance(v, tuple) else v
+            if f.name == "eval" and d.get("integrator") == "rk4":
+                # The evaluation's integrator keys only when not the default: the records of
+                # earlier runs (and the steps hashed from them) keep their keys.
+                for key in ("integrator", "rtol", "atol"):
+                    del d[key]
             out[f.name] = d
         return out
 

@@ -831,6 +831,7 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
             horizons=(cfg.eval.horizon,),
             threads=cfg.run.workers,
             criterion=cfg.eval.success,
+            **cfg.eval.integrator_options(),
         )
         for name, ctrl in controllers
     }
@@ -862,6 +863,7 @@ def _write_report(tr: Trainer, learned: np.ndarray) -> dict[str, Any]:
             "set": eval_set,
             "horizon": cfg.eval.horizon,
             "dt": cfg.eval.dt,
+            **cfg.eval.integrator_options(),
             "seconds": round(time.monotonic() - t0, 3),
         },
         "results": results,

@@ -59,6 +59,11 @@ class EvalSettings:
     )
     dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
     success: str = field(default="upright", metadata={"doc": "criterion of the headline"})
+    integrator: str = field(
+        default="rk4", metadata={"doc": "rk4 (step dt) or adaptive (dt is only its grid)"}
+    )
+    rtol: float = field(default=1e-7, metadata={"doc": "adaptive: relative tolerance"})
+    atol: float = field(default=1e-9, metadata={"doc": "adaptive: absolute tolerance"})
 
     def __post_init__(self) -> None:
         if not (isinstance(self.n, int) and not isinstance(self.n, bool) and self.n >= 1):
@@ -71,6 +76,27 @@ class EvalSettings:
             raise ConfigError("eval.dt", self.dt, "a positive step [s]")
         if self.success not in CRITERIA:
             raise ConfigError("eval.success", self.success, f"one of {', '.join(CRITERIA)}")
+        if self.integrator not in ("rk4", "adaptive"):
+            raise ConfigError("eval.integrator", self.integrator, "one of rk4, adaptive")
+        for key in ("rtol", "atol"):
+            v = getattr(self, key)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"eval.{key}", v, "a positive tolerance")
+
+    def integrator_options(self) -> dict[str, Any]:
+        """Keywords of :func:`hopper.analysis.ros.evaluate_controller` for the integrator."""
+        if self.integrator == "rk4":
+            return {}
+        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every key; the integrator's only when it is not the default ``rk4`` (so that the
+        records of earlier runs keep their keys)."""
+        d = {**dataclasses.asdict(self), "horizons": list(self.horizons)}
+        if self.integrator == "rk4":
+            for key in ("integrator", "rtol", "atol"):
+                del d[key]
+        return d
 
 
 @dataclass(frozen=True)
@@ -130,7 +156,7 @@ class PPORunConfig:
             "schedule": {"method": "ppo"},
             "run": {"seed": seed, "checkpoint_seconds": self.checkpoint_seconds},
             "ppo": ppo,
-            "eval": {**dataclasses.asdict(self.eval), "horizons": list(self.eval.horizons)},
+            "eval": self.eval.to_dict(),
             "select": dataclasses.asdict(self.select),
         }
 
@@ -285,7 +311,12 @@ def run_ppo(
             controller = picker.best_controller
     save_controller(out / "best.npz", controller, extra=extra)
     _plot_curve(record, out / "learning_curve.png")
-    say(f"evaluate: {cfg.eval.n} frozen starts, dt {cfg.eval.dt:g} s, under {cfg.eval.success}")
+    numerics = (
+        f"dt {cfg.eval.dt:g} s"
+        if cfg.eval.integrator == "rk4"
+        else f"adaptive, rtol {cfg.eval.rtol:g}, atol {cfg.eval.atol:g}"
+    )
+    say(f"evaluate: {cfg.eval.n} frozen starts, {numerics}, under {cfg.eval.success}")
     report = _evaluate(cfg, controller, record, out)
     return report
 
@@ -387,7 +418,7 @@ def _evaluate(
     for name, c in (("learned", controller), ("raibert", make_controller("raibert"))):
         evals[name] = evaluate_controller(
             c, states, model=model, world=world, dt=cfg.eval.dt, horizons=cfg.eval.horizons,
-            threads=0, criterion=cfg.eval.success,
+            threads=0, criterion=cfg.eval.success, **cfg.eval.integrator_options(),
         )  # fmt: skip
     report = {
         "format": "hopper-train-report-1",
@@ -396,6 +427,7 @@ def _evaluate(
             "set": source,
             "horizons": list(cfg.eval.horizons),
             "dt": cfg.eval.dt,
+            **cfg.eval.integrator_options(),
             "success": cfg.eval.success,
             "seconds": round(time.monotonic() - t0, 3),
         },
