@@ -994,37 +994,31 @@ def _adaptive_one(
                         xs, xn, err, xc)  # fmt: skip
                 # A sliding field evaluates both sides of its surface.
                 nfev += 12 if md[MD_SLIDE] != 0 else 6
-            finite = True
-            e2 = 0.0
-            for j in range(12):
-                if cut:
-                    break
-                v = xn[j]
-                if not (math.isfinite(v) and math.isfinite(K[6, j])):
-                    finite = False
-                    break
-                q = err[j] / (atol + rtol * max(abs(x[j]), abs(v)))
-                e2 += q * q
-            if not cut:
+                finite = True
+                e2 = 0.0
+                for j in range(12):
+                    v = xn[j]
+                    if not (math.isfinite(v) and math.isfinite(K[6, j])):
+                        finite = False
+                        break
+                    q = err[j] / (atol + rtol * max(abs(x[j]), abs(v)))
+                    e2 += q * q
                 en = math.sqrt(e2 / 12.0) if finite else math.inf
-            if not en <= 1.0:
-                fac = 0.2 if not finite else max(0.2, 0.9 * en**-0.2)
-                h = h_try * fac
-                h_try = h
-                landing = False
-                target = -1
-                forced = False
-                rejected = True
-                if h_try < min_step:
-                    cause = _CAUSE_MIN_STEP if finite else _CAUSE_NONFINITE
-                    ended = True
-                    break
-                if t + h_try >= t_stop:
-                    h_try = t_stop - t
-                    landing = True
-                continue
-            # Accepted by the error control: look for switches on the dense output.
-            if not cut:
+                if not en <= 1.0:
+                    fac = 0.2 if not finite else max(0.2, 0.9 * en**-0.2)
+                    h = h_try * fac
+                    h_try = h
+                    landing = False
+                    rejected = True
+                    if h_try < min_step:
+                        cause = _CAUSE_MIN_STEP if finite else _CAUSE_NONFINITE
+                        ended = True
+                        break
+                    if t + h_try >= t_stop:
+                        h_try = t_stop - t
+                        landing = True
+                    continue
+                # Accepted by the error control: look for switches on the dense output.
                 _dense_coefficients(K, Q)
             cl_samples = math.inf
             quad = 0.0
@@ -1039,8 +1033,7 @@ def _adaptive_one(
                                     wu, xc, g1)  # fmt: skip
             tol_s = ev_tol / h_try
             if forced:
-                # The restep ends on the dense output's zero of the switch after too many
-                # attempts to land closer: take it there.
+                # Cut back too many times (each cut found an earlier switch): end here.
                 hit = target
                 break
             s_sw = 2.0
@@ -1075,23 +1068,6 @@ def _adaptive_one(
             if cut:
                 # The cut step ends on the located switch, just past its zero.
                 hit = target
-                break
-            if target >= 0 and n_re < _MAX_RESTEPS:
-                # Landed just short of the switch: secant on the step's end.
-                gt = g1[target]
-                gp = gs[_SAMPLES.shape[0] - 1, target]
-                if gp > gt:
-                    dt_rem = gt * (1.0 - _SAMPLES[_SAMPLES.shape[0] - 1]) * h_try / (gp - gt)
-                    if dt_rem <= 10.0 * ev_tol:
-                        hit = target
-                        break
-                    h_try = h_try + dt_rem + 2.0 * ev_tol
-                    landing = False
-                    if t + h_try >= t_stop:
-                        h_try = t_stop - t
-                        landing = True
-                    n_re += 1
-                    continue
             break
         if ended:
             t_fall = t

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from hopper.controllers import NetworkSpec
-from hopper.integrate import RewardParams, horizon_steps
+from hopper.integrate import RewardParams, horizon_steps, integrator_keywords
 from hopper.params import PRESETS, ModelParams, preset
 
 __all__ = [
@@ -272,9 +272,7 @@ class EvalSection:
 
     def integrator_options(self) -> dict[str, Any]:
         """Keywords of :func:`hopper.analysis.ros.evaluate_controller` for the integrator."""
-        if self.integrator == "rk4":
-            return {}
-        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
+        return integrator_keywords(self.integrator, self.rtol, self.atol)
 
 
 _SIMPLEX_PRESETS = ("", "loose", "strict")

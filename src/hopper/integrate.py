@@ -418,6 +418,14 @@ def record_every_for(dt: float, period: float = RECORD_PERIOD) -> int:
     return max(1, round(period / dt))
 
 
+def integrator_keywords(integrator: str, rtol: float, atol: float) -> dict[str, Any]:
+    """The keywords of :func:`simulate` (and of ``evaluate_controller``) for a configuration's
+    integrator: none under ``"rk4"``, the default, else ``integrator``, ``rtol`` and ``atol``."""
+    if integrator == "rk4":
+        return {}
+    return {"integrator": integrator, "rtol": rtol, "atol": atol}
+
+
 def horizon_steps(horizon: float, dt: float) -> int:
     """Number of steps of size ``dt`` in ``horizon``; the horizon must be a multiple of dt."""
     if not (math.isfinite(dt) and dt > 0):

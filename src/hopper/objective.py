@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from hopper.controllers import NetworkController, NetworkSpec
-from hopper.integrate import RewardParams, horizon_steps, simulate
+from hopper.integrate import RewardParams, horizon_steps, integrator_keywords, simulate
 from hopper.params import ModelParams
 from hopper.state import N_STATE
 
@@ -86,9 +86,7 @@ class ObjectiveConfig:
 
     def simulator_options(self) -> dict[str, Any]:
         """The integrator's keywords of :func:`hopper.integrate.simulate` (none under rk4)."""
-        if self.integrator == "rk4":
-            return {}
-        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
+        return integrator_keywords(self.integrator, self.rtol, self.atol)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"dt": self.dt}

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from hopper.config import ConfigError
-from hopper.integrate import CRITERIA
+from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
 __all__ = ["PPORunConfig", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
@@ -85,9 +85,7 @@ class EvalSettings:
 
     def integrator_options(self) -> dict[str, Any]:
         """Keywords of :func:`hopper.analysis.ros.evaluate_controller` for the integrator."""
-        if self.integrator == "rk4":
-            return {}
-        return {"integrator": "adaptive", "rtol": self.rtol, "atol": self.atol}
+        return integrator_keywords(self.integrator, self.rtol, self.atol)
 
     def to_dict(self) -> dict[str, Any]:
         """Every key; the integrator's only when it is not the default ``rk4`` (so that the
