@@ -134,3 +134,55 @@ def test_checkpoint_selection_keeps_the_best_validated_policy(tmp_path: Path) ->
     with pytest.raises(ConfigError) as exc:
         ppo_config_from_dict({"schedule": {"method": "ppo"}, "select": {"n": 0}})
     assert exc.value.key == "select.n"
+
+
+def test_a_staged_run_gives_the_bits_of_two_runs_and_resumes_by_stage(tmp_path: Path) -> None:
+    """``[[stages]]``: stage 2 starts from stage 1's whole model, as a second ``hopper train``
+    warm-started from the first run's ``policy.zip`` does, with the same weights; ``--resume``
+    of a finished staged run trains nothing and gives them again."""
+    from hopper.config import read_toml
+
+    staged = tmp_path / "staged.toml"
+    staged.write_text(
+        Path(SMOKE).read_text()
+        + "\n[[stages]]\n\n[[stages]]\nhorizon = 1.0\nlearning_rate = 1e-4\n"
+    )
+    out = tmp_path / "staged"
+    assert main(["train", "--config", str(staged), "--out", str(out), "--set", "eval.n=2"]) == 0
+    for name in ("stage1/policy.zip", "stage1/training.json", "stage2/policy.zip",
+                 "stage2/log.jsonl", "policy.zip", "best.npz", "learning_curve.png"):  # fmt: skip
+        assert (out / name).is_file(), name
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["stage"] for r in rows] == [1, 1, 2, 2]
+    report = json.loads((out / "report.json").read_text())
+    assert [st["env"]["horizon"] for st in report["training"]["stages"]] == [2.0, 1.0]
+    assert report["config"]["stages"] == [{}, {"horizon": 1.0, "learning_rate": 1e-4}]
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert main(["train", "--config", SMOKE, "--out", str(first), "--set", "eval.n=2"]) == 0
+    assert main(["train", "--config", SMOKE, "--out", str(second), "--set", "eval.n=2",
+                 "--set", "ppo.horizon=1.0", "--set", "ppo.learning_rate=1e-4",
+                 "--set", f"ppo.warm_start={first / 'policy.zip'}"]) == 0  # fmt: skip
+    weights = load_controller(out / "best.npz").weights.tobytes()
+    assert weights == load_controller(second / "best.npz").weights.tobytes()
+    assert weights != load_controller(first / "best.npz").weights.tobytes()
+
+    assert main(["train", "--out", str(out), "--resume"]) == 0
+    assert load_controller(out / "best.npz").weights.tobytes() == weights
+    # --set names a stage by its number; a stage may not choose its own start or seed.
+    data = read_toml(staged)
+    from hopper.config import apply_overrides
+
+    changed = ppo_config_from_dict(apply_overrides(data, ["stages.2.horizon=0.5"]))
+    assert [s.horizon for s in changed.stage_settings()] == [2.0, 0.5]
+    for bad, key in (
+        ("stages.2.warm_start=raibert", "stages.2.warm_start"),
+        ("stages.1.n_envz=3", "stages.1.n_envz"),
+        ("stages.2.horizon=0.333", "stages.2"),
+    ):
+        with pytest.raises(ConfigError) as exc:
+            ppo_config_from_dict(apply_overrides(data, [bad]))
+        assert exc.value.key == key
+    with pytest.raises(ConfigError) as exc:
+        apply_overrides(data, ["stages.3.horizon=1.0"])
+    assert exc.value.key == "stages.3.horizon"

@@ -570,7 +570,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(text, text, "an override must look like section.key=value")
     key, raw = text.split("=", 1)
     key = key.strip()
-    if not re.fullmatch(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)+", key):
+    # Parts are names, or table numbers inside an array of tables (stages.2.horizon).
+    if not re.fullmatch(r"[A-Za-z_]\w*(\.([A-Za-z_]\w*|[1-9][0-9]*))*\.[A-Za-z_]\w*", key):
         raise ConfigError(key, raw, "the key must be dotted, section.key")
     raw = raw.strip()
     try:
@@ -581,19 +582,37 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Apply ``section.key=value`` overrides to nested ``data`` (a new dict)."""
-    out: dict[str, Any] = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    """Apply ``section.key=value`` overrides to nested ``data`` (a new dict; ``data`` is not
+    changed).  In an array of tables (``[[stages]]``) a part ``K`` names the K-th table,
+    counted from 1: ``stages.2.horizon=20``."""
+    out: dict[str, Any] = _copy_tables(data)
     for text in overrides:
         key, value = parse_override(text)
         parts = key.split(".")
-        node = out
+        node: Any = out
         for p in parts[:-1]:
-            nxt = node.setdefault(p, {})
-            if not isinstance(nxt, dict):
+            if isinstance(node, list):
+                if not (p.isdigit() and 1 <= int(p) <= len(node)):
+                    raise ConfigError(key, value, f"{p}: a table number from 1 to {len(node)}")
+                nxt = node[int(p) - 1]
+            else:
+                nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict | list):
                 raise ConfigError(key, value, f"{p} is not a table")
             node = nxt
+        if isinstance(node, list):
+            raise ConfigError(key, value, f"{parts[-2]} is an array of tables: name one by number")
         node[parts[-1]] = value
     return out
+
+
+def _copy_tables(data: Any) -> Any:
+    # Tables and arrays of tables are copied; values are not (they are never changed in place).
+    if isinstance(data, Mapping):
+        return {k: _copy_tables(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_copy_tables(v) for v in data]
+    return data
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -290,7 +290,7 @@ def _run_ppo(args: argparse.Namespace) -> int:
     from hopper.config import ConfigError
     from hopper.io import read_json
     from hopper.rl.ppo import require_rl
-    from hopper.rl.run import CHECKPOINT_DIR, PPORunConfig, ppo_config_from_dict, run_ppo
+    from hopper.rl.run import PPORunConfig, has_checkpoint, ppo_config_from_dict, run_ppo
 
     try:
         require_rl()
@@ -298,7 +298,7 @@ def _run_ppo(args: argparse.Namespace) -> int:
         raise CLIError("--config", str(args.config), str(exc)) from None
     out = Path(args.out)
     if args.resume:
-        if not (out / CHECKPOINT_DIR / "record.json").exists():
+        if not has_checkpoint(out):
             raise CLIError("--resume", str(out), "no checkpoint in this run directory")
         saved = read_json(out / "config.json")["config"]
         cfg = _ppo_config(args, saved if args.config is None else None)
@@ -320,7 +320,7 @@ def _run_ppo(args: argparse.Namespace) -> int:
     else:
         cfg = _ppo_config(args, None)
         out = check_output_dir("--out", args.out, command="train")
-        if (out / CHECKPOINT_DIR / "record.json").exists():
+        if has_checkpoint(out):
             raise CLIError(
                 "--out", str(out), "holds a run already; use --resume or another directory"
             )
@@ -332,7 +332,7 @@ def _run_ppo(args: argparse.Namespace) -> int:
         try:
             report = run_ppo(cfg, out, resume=args.resume, log=log)
         except KeyboardInterrupt:
-            log(f"interrupted; checkpoint in {out / CHECKPOINT_DIR}; continue with --resume")
+            log(f"interrupted; checkpoint in {out}; continue with --resume")
             return 130
     res = report["results"]
     T = cfg.eval.horizons[-1]
@@ -342,14 +342,23 @@ def _run_ppo(args: argparse.Namespace) -> int:
         parts.append(
             f"{name} " + ", ".join(f"{c} {by['criteria'][c]['ros']:.4f}" for c in by["criteria"])
         )
+    tr = report["training"]
     log(
-        f"done: {report['training']['simulated_seconds']:.0f} simulated s in "
-        f"{report['training']['wall_s']:.0f} s; ROS@{T:g}s on {cfg.eval.n} frozen starts: "
-        + "; ".join(parts)
+        f"done: {tr.get('simulated_seconds_all_stages', tr['simulated_seconds']):.0f} simulated "
+        f"s in {tr.get('wall_s_all_stages', tr['wall_s']):.0f} s; ROS@{T:g}s on {cfg.eval.n} "
+        "frozen starts: " + "; ".join(parts)
     )
     print(str(out / "report.md"))
     return 0
 
 
 def _flat(d: dict[str, Any]) -> dict[str, Any]:
-    return {f"{sec}.{k}": v for sec, body in d.items() for k, v in body.items()}
+    # Sections by key; an array of tables ([[stages]]) by table number, counted from 1.
+    flat: dict[str, Any] = {}
+    for sec, body in d.items():
+        if isinstance(body, list):
+            for k, table in enumerate(body, start=1):
+                flat[f"{sec}.{k}"] = table
+        else:
+            flat.update({f"{sec}.{k}": v for k, v in body.items()})
+    return flat

@@ -19,8 +19,19 @@ the run-directory conventions of the paper's recipe and the population methods:
 * ``learning_curve.png``, ``report.json`` and ``report.md``: ROS under ``com``, ``clear`` and
   ``upright`` of the policy and of Raibert's controller on the first ``eval.n`` frozen starts.
 
+A run may train in stages (``[[stages]]``, :attr:`PPORunConfig.stages`): each stage changes some
+of ``[ppo]``'s settings (a longer horizon, a lower learning rate, a budget of its own) and starts
+from the previous stage's whole PPO model (actor, critic and action noise, as ``warm_start`` of a
+``policy.zip``).  Stage ``k`` trains in ``stageK/`` (its own ``log.jsonl``, ``checkpoint/``,
+``policy.zip``, ``training.json``); ``--resume`` skips finished stages and continues the current
+one; the run's ``best.npz``, ``policy.zip`` and report are the last stage's, and its learning
+curve shows every stage.  Two ``hopper train`` runs, the second warm-started from the first's
+``policy.zip``, give the same bits.
+
 The TOML sections: ``[schedule] method = "ppo"``; ``[run]`` (``seed``, ``checkpoint_seconds``);
-``[ppo]`` (every field of :class:`hopper.rl.ppo.PPOSettings` but the seed); ``[eval]`` (``n``,
+``[ppo]`` (every field of :class:`hopper.rl.ppo.PPOSettings` but the seed); ``[[stages]]``
+(optional: per stage, changes to ``[ppo]``; ``--set stages.K.key=value`` changes stage K,
+counted from 1); ``[eval]`` (``n``,
 ``horizons``, ``dt``, ``success``); ``[select]`` (:class:`SelectSettings`).  Nothing here
 prints; :func:`run_ppo` reports through its ``log`` callback.
 """
@@ -43,10 +54,13 @@ from hopper.config import ConfigError
 from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
-__all__ = ["PPORunConfig", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
+__all__ = ["PPORunConfig", "has_checkpoint", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
 
 CHECKPOINT_DIR = "checkpoint"
-_SECTIONS = ("schedule", "run", "ppo", "eval", "select")
+_SECTIONS = ("schedule", "run", "ppo", "stages", "eval", "select")
+#: Settings a stage may not change: the seed is the run's, a later stage starts from the one
+#: before it.
+STAGE_FIXED = ("seed", "warm_start")
 
 
 @dataclass(frozen=True)
@@ -143,6 +157,11 @@ class PPORunConfig:
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint_seconds: float = field(default=60.0, metadata={"unit": "s"})
     select: SelectSettings = field(default_factory=SelectSettings)
+    stages: tuple[tuple[tuple[str, Any], ...], ...] = field(
+        default=(),
+        metadata={"doc": "per stage, changes to ppo (empty: one stage, ppo itself); stage k > 1 "
+                  "starts from stage k - 1's model"},
+    )  # fmt: skip
 
     #: Keys a ``--resume`` may change (how the run executes, not what it learns).
     RESUME_KEYS = ("run.checkpoint_seconds", "ppo.threads", "ppo.torch_threads")
@@ -156,7 +175,31 @@ class PPORunConfig:
             "ppo": ppo,
             "eval": self.eval.to_dict(),
             "select": dataclasses.asdict(self.select),
+            # Only when staged, so that the records of one-stage runs keep their keys.
+            **({"stages": [dict(c) for c in self.stages]} if self.stages else {}),
         }
+
+    def stage_settings(
+        self, previous_policy: Callable[[int], str] | None = None
+    ) -> list[PPOSettings]:
+        """The settings of each stage (one: ``ppo``).  Stage ``k > 1`` warm-starts from
+        ``previous_policy(k - 1)``, the path of stage ``k - 1``'s ``policy.zip`` (a
+        placeholder when not given)."""
+        if not self.stages:
+            return [self.ppo]
+        out = []
+        for k, changes in enumerate(self.stages, start=1):
+            s = self.ppo.replace(**dict(changes))
+            if k > 1:
+                prev = previous_policy(k - 1) if previous_policy else f"stage{k - 1}/policy.zip"
+                s = s.replace(warm_start=prev)
+            out.append(s)
+        return out
+
+
+def has_checkpoint(out: Path) -> bool:
+    """Whether ``out`` holds a PPO run's checkpoint: its own, or a stage's (``stageK/``)."""
+    return any((d / CHECKPOINT_DIR / "record.json").is_file() for d in (out, *out.glob("stage*")))
 
 
 def is_ppo_config(data: Mapping[str, Any]) -> bool:
@@ -188,6 +231,7 @@ def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
         settings = PPOSettings.from_dict({**ppo, "seed": run.get("seed", 0)})
     except (ValueError, TypeError) as exc:
         raise ConfigError("ppo", ppo, str(exc)) from None
+    stages = _stages_from(data.get("stages", ()), ppo, run.get("seed", 0), known)
     ev = dict(data.get("eval", {}))
     eval_known = {f.name for f in dataclasses.fields(EvalSettings)}
     for k in ev:
@@ -205,8 +249,42 @@ def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
             raise ConfigError(f"select.{k}", sel[k], f"select keys: {', '.join(sorted(sel_known))}")
     return PPORunConfig(
         ppo=settings, eval=EvalSettings(**ev), checkpoint_seconds=float(cps),
-        select=SelectSettings(**sel),
+        select=SelectSettings(**sel), stages=stages,
     )  # fmt: skip
+
+
+def _stages_from(
+    raw: Any, ppo: Mapping[str, Any], seed: Any, known: set[str]
+) -> tuple[tuple[tuple[str, Any], ...], ...]:
+    """``[[stages]]`` checked: a list of tables of PPO settings, each valid over ``[ppo]``."""
+    if isinstance(raw, Mapping):
+        # ``--set stages.K.key=value`` builds a table keyed by stage number.
+        items = sorted(raw.items(), key=lambda kv: str(kv[0]))
+        if not all(str(k).isdigit() and int(k) >= 1 for k, _ in items):
+            raise ConfigError("stages", dict(raw), "a list of stage tables ([[stages]])")
+        raw = [v for _, v in sorted(items, key=lambda kv: int(kv[0]))]
+    if not isinstance(raw, list | tuple):
+        raise ConfigError("stages", raw, "a list of stage tables ([[stages]])")
+    out = []
+    for k, table in enumerate(raw, start=1):
+        if not isinstance(table, Mapping):
+            raise ConfigError(f"stages.{k}", table, "a table of PPO settings")
+        for key, value in table.items():
+            if key in STAGE_FIXED:
+                raise ConfigError(
+                    f"stages.{k}.{key}", value,
+                    "the run's: the seed is run.seed, and stage k > 1 starts from stage k - 1",
+                )  # fmt: skip
+            if key not in known:
+                raise ConfigError(
+                    f"stages.{k}.{key}", value, f"PPO settings: {', '.join(sorted(known))}"
+                )
+        try:
+            PPOSettings.from_dict({**ppo, **table, "seed": seed})
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"stages.{k}", dict(table), str(exc)) from None
+        out.append(tuple((str(key), value) for key, value in table.items()))
+    return tuple(out)
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
@@ -226,22 +304,18 @@ def run_ppo(
 ) -> dict[str, Any]:
     """Train (or resume) PPO in ``out``, export, evaluate and report; returns the report.
 
-    ``log`` receives a line at the start, at most every ``progress_seconds`` during training
-    (what step, how far along), and at each later step.  Raises ``KeyboardInterrupt`` after
-    writing a checkpoint when interrupted.
+    A staged configuration (:attr:`PPORunConfig.stages`) trains its stages one after the other,
+    stage ``k`` in ``out/stageK`` from stage ``k - 1``'s ``policy.zip``; ``resume`` skips the
+    finished stages.  ``log`` receives a line at the start of each stage, at most every
+    ``progress_seconds`` during training (what step, how far along), and at each later step.
+    Raises ``KeyboardInterrupt`` after writing a checkpoint when interrupted.
     """
     from hopper.io import provenance, write_json
-    from hopper.rl.ppo import export_controller, save_run, train_ppo
+    from hopper.rl.ppo import export_controller, save_run
 
     say = log if log is not None else (lambda _msg: None)
     out.mkdir(parents=True, exist_ok=True)
-    ck = out / CHECKPOINT_DIR
-    resume_state: dict[str, Any] | None = None
-    if resume:
-        record = json.loads((ck / "record.json").read_text(encoding="utf-8"))
-        resume_state = {"model": ck / "model.zip", "record": record}
-        say(f"resuming from {record['env_steps']} environment steps")
-    else:
+    if not resume:
         write_json(
             out / "config.json",
             {
@@ -252,49 +326,35 @@ def run_ppo(
             },
         )
         (out / "log.jsonl").unlink(missing_ok=True)
-    s = cfg.ppo
-    last = {"checkpoint": time.monotonic(), "said": 0.0}
+    staged = bool(cfg.stages)
 
-    def checkpoint(model: Any, record: dict[str, Any]) -> None:
-        ck.mkdir(exist_ok=True)
-        tmp = ck / "model.tmp.zip"
-        model.save(tmp)
-        os.replace(tmp, ck / "model.zip")
-        _atomic_write_text(ck / "record.json", json.dumps(record))
+    def stage_dir(k: int) -> Path:
+        return out / f"stage{k}" if staged else out
 
-    def on_rollout(model: Any, record: dict[str, Any]) -> None:
-        row = record["curve"][-1]
-        with open(out / "log.jsonl", "a", encoding="utf-8") as fh:
-            fh.write(json.dumps(row) + "\n")
-        now = time.monotonic()
-        if now - last["checkpoint"] >= cfg.checkpoint_seconds:
-            checkpoint(model, record)
-            last["checkpoint"] = now
-        if now - last["said"] >= progress_seconds:
-            last["said"] = now
-            done = row["simulated_s"] / s.sim_seconds
-            say(
-                f"train: {row['simulated_s']:.0f} of {s.sim_seconds:.0f} simulated s "
-                f"({100 * min(done, 1.0):.0f}%), {int(row['episodes'])} episodes, mean episode "
-                f"{row['mean_episode_s']:.2f} s, {row['wall_s']:.0f} s wall"
-            )
-        state["model"], state["record"] = model, record
-        if picker is not None and row["simulated_s"] >= picker.next_at:
-            picker.measure(model, record, say)
-
-    state: dict[str, Any] = {}
+    stages = cfg.stage_settings(lambda k: str(stage_dir(k) / "policy.zip"))
     picker = _Picker(cfg, out) if cfg.select.every > 0 else None
-    say(
-        f"train: PPO, {s.sim_seconds:g} simulated s, {s.n_envs} hoppers, horizon {s.horizon:g} s,"
-        f" terminate on {s.terminate_on}, warm start {s.warm_start or 'none'}"
-    )
-    try:
-        model, record = train_ppo(s, on_rollout=on_rollout, resume=resume_state)
-    except KeyboardInterrupt:
-        if "model" in state:
-            checkpoint(state["model"], state["record"])
-        raise
-    checkpoint(model, record)
+    records: list[dict[str, Any]] = []
+    model: Any = None
+    for k, settings in enumerate(stages, start=1):
+        d = stage_dir(k)
+        label = f"train (stage {k} of {len(stages)})" if staged else "train"
+        last = k == len(stages)
+        model, record = _train_stage(
+            settings, d, cfg.checkpoint_seconds, resume=resume, say=say, label=label,
+            progress_seconds=progress_seconds, picker=picker if last else None,
+            run_log=out / "log.jsonl" if staged else None, stage=k if staged else None,
+        )  # fmt: skip
+        if staged:
+            save_run(d, model, record)
+        records.append(record)
+    record = records[-1]
+    if staged:
+        record = {
+            **record,
+            "stages": [_short(r) for r in records],
+            "wall_s_all_stages": sum(float(r["wall_s"]) for r in records),
+            "simulated_seconds_all_stages": sum(float(r["simulated_seconds"]) for r in records),
+        }
     save_run(out, model, record)
     controller = export_controller(model, record)
     from hopper.weights import save_controller
@@ -308,7 +368,7 @@ def run_ppo(
         if picker.best > final_score and picker.best_controller is not None:
             controller = picker.best_controller
     save_controller(out / "best.npz", controller, extra=extra)
-    _plot_curve(record, out / "learning_curve.png")
+    _plot_curve(records, out / "learning_curve.png")
     numerics = (
         f"dt {cfg.eval.dt:g} s"
         if cfg.eval.integrator == "rk4"
@@ -317,6 +377,81 @@ def run_ppo(
     say(f"evaluate: {cfg.eval.n} frozen starts, {numerics}, under {cfg.eval.success}")
     report = _evaluate(cfg, controller, record, out)
     return report
+
+
+def _train_stage(
+    s: PPOSettings,
+    out: Path,
+    checkpoint_seconds: float,
+    *,
+    resume: bool,
+    say: Callable[[str], object],
+    label: str,
+    progress_seconds: float,
+    picker: _Picker | None,
+    run_log: Path | None,
+    stage: int | None,
+) -> tuple[Any, dict[str, Any]]:
+    """One PPO training in ``out`` (its ``log.jsonl`` and ``checkpoint/``): from the checkpoint
+    there when ``resume`` and it exists, else afresh.  ``run_log`` also receives every
+    learning-curve row, tagged with ``stage``."""
+    from hopper.rl.ppo import train_ppo
+
+    out.mkdir(parents=True, exist_ok=True)
+    ck = out / CHECKPOINT_DIR
+    resume_state: dict[str, Any] | None = None
+    if resume and (ck / "record.json").is_file():
+        record = json.loads((ck / "record.json").read_text(encoding="utf-8"))
+        resume_state = {"model": ck / "model.zip", "record": record}
+        say(f"{label}: resuming from {record['env_steps']} environment steps")
+    elif run_log is not None:
+        # A stage starting afresh (a staged run's own directory): no rows of an earlier try.
+        (out / "log.jsonl").unlink(missing_ok=True)
+    last = {"checkpoint": time.monotonic(), "said": 0.0}
+
+    def checkpoint(model: Any, record: dict[str, Any]) -> None:
+        ck.mkdir(exist_ok=True)
+        tmp = ck / "model.tmp.zip"
+        model.save(tmp)
+        os.replace(tmp, ck / "model.zip")
+        _atomic_write_text(ck / "record.json", json.dumps(record))
+
+    def on_rollout(model: Any, record: dict[str, Any]) -> None:
+        row = record["curve"][-1]
+        with open(out / "log.jsonl", "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(row) + "\n")
+        if run_log is not None:
+            with open(run_log, "a", encoding="utf-8") as fh:
+                fh.write(json.dumps({"stage": stage, **row}) + "\n")
+        now = time.monotonic()
+        if now - last["checkpoint"] >= checkpoint_seconds:
+            checkpoint(model, record)
+            last["checkpoint"] = now
+        if now - last["said"] >= progress_seconds:
+            last["said"] = now
+            done = row["simulated_s"] / s.sim_seconds
+            say(
+                f"{label}: {row['simulated_s']:.0f} of {s.sim_seconds:.0f} simulated s "
+                f"({100 * min(done, 1.0):.0f}%), {int(row['episodes'])} episodes, mean episode "
+                f"{row['mean_episode_s']:.2f} s, {row['wall_s']:.0f} s wall"
+            )
+        state["model"], state["record"] = model, record
+        if picker is not None and row["simulated_s"] >= picker.next_at:
+            picker.measure(model, record, say)
+
+    state: dict[str, Any] = {}
+    say(
+        f"{label}: PPO, {s.sim_seconds:g} simulated s, {s.n_envs} hoppers, horizon "
+        f"{s.horizon:g} s, terminate on {s.terminate_on}, warm start {s.warm_start or 'none'}"
+    )
+    try:
+        model, record = train_ppo(s, on_rollout=on_rollout, resume=resume_state)
+    except KeyboardInterrupt:
+        if "model" in state:
+            checkpoint(state["model"], state["record"])
+        raise
+    checkpoint(model, record)
+    return model, record
 
 
 class _Picker:
@@ -379,23 +514,36 @@ def _short(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "curve"}
 
 
-def _plot_curve(record: dict[str, Any], path: Path) -> None:
+def _plot_curve(records: list[dict[str, Any]], path: Path) -> None:
+    """Mean episode length against simulated training time, stage after stage."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from hopper.viz.maps import save_figure
 
-    curve = record.get("curve") or []
     fig = Figure(figsize=(8, 4.2), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    ax.plot([r["simulated_s"] for r in curve], [r["mean_episode_s"] for r in curve], lw=1.4)
-    ax.axhline(record["env"]["horizon"], color="0.5", lw=0.8, ls="--", label="episode length")
+    offset = 0.0
+    for k, record in enumerate(records, start=1):
+        curve = record.get("curve") or []
+        name = f"stage {k}" if len(records) > 1 else None
+        line = ax.plot(
+            [offset + r["simulated_s"] for r in curve], [r["mean_episode_s"] for r in curve],
+            lw=1.4, label=name,
+        )[0]  # fmt: skip
+        end = offset + float(record.get("simulated_seconds", 0.0))
+        ax.hlines(record["env"]["horizon"], offset, end, color=line.get_color() if name else "0.5",
+                  lw=0.8, ls="--", label="episode length" if k == 1 else "_nolegend_")  # fmt: skip
+        if k > 1:
+            ax.axvline(offset, color="0.7", lw=0.8)
+        offset = end
     ax.set_xlabel("simulated training time [s]")
     ax.set_ylabel("mean episode length [s] (last 100)")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    ax.set_title(f"PPO (seed {record['seed']}): {record['episodes']} episodes", fontsize="medium")
+    episodes = sum(int(r["episodes"]) for r in records)
+    ax.set_title(f"PPO (seed {records[-1]['seed']}): {episodes} episodes", fontsize="medium")
     save_figure(fig, path)
 
 
@@ -478,6 +626,22 @@ def _markdown(r: dict[str, Any]) -> str:
         + (" (resumed from a checkpoint)" if tr.get("resumed") else "")
         + ".",
         f"- warm start: {tr.get('warm_start', {}).get('kind', 'none')}.",
+        *(
+            [
+                f"- {len(tr['stages'])} stages, {tr['simulated_seconds_all_stages']:.0f} "
+                f"simulated s and {tr['wall_s_all_stages']:.0f} s of wall time in all; the "
+                "figures above are the last stage's: "
+                + "; ".join(
+                    f"stage {k}: horizon {st['env']['horizon']:g} s, learning rate "
+                    f"{st['settings']['learning_rate']:g}, {st['simulated_seconds']:.0f} s, "
+                    f"{st['wall_s']:.0f} s wall"
+                    for k, st in enumerate(tr["stages"], start=1)
+                )
+                + "."
+            ]
+            if tr.get("stages")
+            else []
+        ),
         f"- episode end: {tr['env']['terminate_on']}; upright bonus "
         f"{tr['env']['upright_bonus']:g} per second.",
         "",
