@@ -26,6 +26,7 @@ from hopper.reproduce import (
     ReproduceSettings,
     hard_recovery_start,
     load_evaluation,
+    ppo_run_config,
     save_evaluation,
 )
 
@@ -97,9 +98,12 @@ def test_smoke_figures_match_direct_simulation(smoke_run: Path) -> None:
     direct = ~res.fell | (res.t_fall > 5.0)
     ev = load_evaluation(d / "evaluation" / "raibert.npz")
     np.testing.assert_array_equal(ev.t_fall, res.t_fall)
-    np.testing.assert_array_equal(ev.success[0], direct)
+    # The paper's criterion from the fall times; the headline is the default criterion's.
+    np.testing.assert_array_equal(ev.success_for("com", 5.0), direct)
+    assert report["settings"]["success"] == "upright"
     head = report["headline"]["raibert"]
-    assert head["n"] == n and head["successes"] == int(direct.sum())
+    assert head["n"] == n and head["successes"] == int(ev.success[0].sum())
+    assert head["successes"] == int(ev.success_for("upright", 5.0).sum()) <= int(direct.sum())
     assert head["ros_ci_low"] <= head["ros"] <= head["ros_ci_high"]
     # The paired tables recount from the per-start arrays.
     tr = load_evaluation(d / "evaluation" / "trained.npz")
@@ -159,7 +163,8 @@ def test_smoke_trained_controller_is_the_policy(smoke_run: Path) -> None:
     np.testing.assert_allclose((u - expected) / (hi - lo), 0.0, rtol=0, atol=1e-5)
     meta = json.loads((d / "trained.json").read_text())
     assert meta["training"]["simulated_seconds"] == record["simulated_seconds"]
-    assert 0 < record["simulated_seconds"] <= BUDGETS["smoke"].ppo_sim_seconds + 1e-9
+    budget = ppo_run_config(ReproduceSettings(budget="smoke")).ppo.sim_seconds
+    assert 0 < record["simulated_seconds"] <= budget + 1e-9
 
 
 def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
@@ -193,9 +198,10 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
 # --------------------------------------------------------------------------- the integrator
 
 #: What each step's configuration held before the integrator was a setting: a default (RK4)
-#: run adds nothing to it, so the runs made then still resume.
+#: run adds nothing to it, so the runs made then still resume (PPO's training, since it runs
+#: from a configuration file as the network methods do, holds that file's resolved contents).
 RK4_STEP_CONFIG = {
-    "train": {"method", "ppo"},
+    "train": {"method", "train_config"},
     "evaluate": {"controller", "starts", "horizons", "dt", "model", "success"},
     "dtcheck": {"controller", "starts", "first", "horizon", "dt", "model", "success"},
     "map": {"controller", "grid", "dt", "horizon", "model", "success"},
@@ -245,8 +251,8 @@ def test_adaptive_reaches_every_step_and_is_recorded(adaptive_run: Path) -> None
     check = steps["dtcheck-raibert"]
     assert check["dt"] == dt and check["integrator"] == "adaptive"
     assert check["adaptive"] == pytest.approx({"rtol": 1e-6 / 32, "atol": 1e-9 / 32})
-    assert steps["train"]["ppo"]["integrator"] == "adaptive"
-    assert steps["train"]["ppo"]["rtol"] == 1e-6
+    assert steps["train"]["train_config"]["ppo"]["integrator"] == "adaptive"
+    assert steps["train"]["train_config"]["ppo"]["rtol"] == 1e-6
     assert steps["report"]["settings"]["adaptive"] == {"rtol": 1e-6}
     report = read_json(d / "report.json")
     assert report["settings"]["integrator"] == "adaptive"
@@ -408,6 +414,16 @@ def test_budgets_are_the_toml_files_under_configs() -> None:
     doc = BUDGETS["smoke"].to_dict()
     with pytest.raises(ValueError, match="unknown keys"):
         Budget.from_toml("x", {**doc, "configs": {}, "ppo_steps": 1})
+    doc.pop("name")
+    configs = {m: c for m, c in doc["configs"].items() if m != "ppo"}
+    with pytest.raises(ValueError, match=r"no \[configs.ppo\] table"):
+        Budget.from_toml("x", {**doc, "configs": configs})
+    # PPO trains from its configuration file as `hopper train` does: the default budget's is the
+    # two-stage upright recipe, at the run's seed and with `workers` as the simulator's threads.
+    cfg = ppo_run_config(ReproduceSettings(seed=3, workers=1))
+    assert BUDGETS["default"].configs["ppo"][0] == "configs/ppo_fast.toml"
+    assert [s.horizon for s in cfg.stage_settings()] == [10.0, 20.0]
+    assert cfg.ppo.seed == 3 and cfg.ppo.threads == 1 and cfg.ppo.warm_start == "raibert"
 
 
 def test_default_budget_fits_whole_steps() -> None:

@@ -446,17 +446,17 @@ def resolve_controller(
         return controller_by_name(name, weights)
 
 
-def add_success_option(p: argparse.ArgumentParser) -> None:
+def add_success_option(p: argparse.ArgumentParser, default: str = "com") -> None:
     """``--success {com,clear,upright}``: the criterion the headline figures refer to."""
     from hopper.integrate import CRITERIA
 
     p.add_argument(
         "--success",
         choices=CRITERIA,
-        default="com",
+        default=default,
         help="success criterion of the headline figures (metric.md §2): com (the paper's: the "
         "COM stays above the ground), clear (also hip and body), upright (clear, and upright "
-        "and nearly still through the last second); all three are reported (default: com)",
+        f"and nearly still through the last second); all three are reported (default: {default})",
     )
 
 

@@ -124,7 +124,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--workers", type=int, default=0,
         help="simulator threads and training workers (default 0: every core)",
     )  # fmt: skip
-    add_success_option(p)
+    # The trained controller is the upright recipe's: its headline is upright (metric.md §2).
+    add_success_option(p, default="upright")
     add_integrator_options(p)
     for action in p._actions:
         if action.dest == "integrator":

@@ -308,8 +308,7 @@ def _run_ppo(args: argparse.Namespace) -> int:
             raise CLIError(
                 "--resume", str(out), f"unreadable saved configuration ({exc})"
             ) from None
-        a, b = _flat(cfg.to_dict()), _flat(old.to_dict())
-        changed = [k for k in a if a[k] != b.get(k) and k not in PPORunConfig.RESUME_KEYS]
+        changed = cfg.changed_keys(old)
         if changed:
             raise CLIError(
                 "--resume",
@@ -350,15 +349,3 @@ def _run_ppo(args: argparse.Namespace) -> int:
     )
     print(str(out / "report.md"))
     return 0
-
-
-def _flat(d: dict[str, Any]) -> dict[str, Any]:
-    # Sections by key; an array of tables ([[stages]]) by table number, counted from 1.
-    flat: dict[str, Any] = {}
-    for sec, body in d.items():
-        if isinstance(body, list):
-            for k, table in enumerate(body, start=1):
-                flat[f"{sec}.{k}"] = table
-        else:
-            flat.update({f"{sec}.{k}": v for k, v in body.items()})
-    return flat

@@ -9,8 +9,9 @@ each piece.
 
 Methods (``method``):
 
-* ``ppo``: PPO on the Gymnasium environment (:mod:`hopper.rl.ppo`) within a budget of simulated
-  seconds, exported into the kernel as a sampled-and-held MLP controller
+* ``ppo``: PPO on the Gymnasium environment (:mod:`hopper.rl.run`, the budget's configuration:
+  for ``default``, ``configs/ppo_fast.toml``, the two-stage upright recipe from a behaviour
+  clone of Raibert's equations), exported into the kernel as a sampled-and-held MLP controller
   (:class:`hopper.controllers.MlpController`);
 * ``paper``: the paper's recipe (§5: pretraining, line search and simplex over a slowly
   expanding horizon), ``configs/paper.toml``;
@@ -23,8 +24,7 @@ configurations' own full budgets, evaluation at the reference step).
 Layout of the output directory ``DIR``::
 
     trained.npz, trained.json   the trained controller (hopper.weights format)
-    train/                      the training run (PPO: policy.zip, training.json; network
-                                methods: a `hopper train` run directory)
+    train/                      the training run: a `hopper train` run directory
     evaluation/<label>.npz      per-start outcomes of each controller; evaluation/ also holds
                                 results.npz, config.json, summary.json as `hopper evaluate`
     maps/<label>/map.npz        the map of each controller; maps/map.npz the comparison
@@ -83,7 +83,7 @@ from hopper.reproduce.steps import (
     step_pictures,
     step_strobe,
 )
-from hopper.reproduce.training import network_train_config, ppo_settings, step_train
+from hopper.reproduce.training import network_train_config, ppo_run_config, ppo_settings, step_train
 from hopper.runner import Progress, StepRunner
 
 __all__ = [
@@ -102,6 +102,7 @@ __all__ = [
     "hard_recovery_start",
     "load_evaluation",
     "network_train_config",
+    "ppo_run_config",
     "ppo_settings",
     "reproduce",
     "save_evaluation",

@@ -65,12 +65,8 @@ class Budget:
     Attributes
     ----------
     name : ``smoke``, ``default`` or ``paper`` (the file's name).
-    ppo_sim_seconds : PPO's training budget [simulated s].
-    ppo_tiny : PPO with tiny rollouts (:meth:`hopper.rl.ppo.PPOSettings.smoke`), for tests.
-    ppo_horizon : PPO's episode length in training [s] (truncation).
-    ppo_gamma : PPO's discount per control step.
-    configs : per network method, the configuration file (relative to the repository) and the
-        ``--set`` overrides of ``hopper train``.
+    configs : per method (``ppo`` and the network methods), the configuration file of
+        ``hopper train`` (relative to the repository) and its ``--set`` overrides.
     n_eval : evaluation starts, the first ``n_eval`` of the frozen set (None: all 10,000).
     horizons : T [s] of the evaluation; the first is the headline (metric.md §2).
     eval_dt : RK4 step of the evaluations, strobes and animation [s].
@@ -83,10 +79,6 @@ class Budget:
     """
 
     name: str
-    ppo_sim_seconds: float
-    ppo_tiny: bool
-    ppo_horizon: float
-    ppo_gamma: float
     configs: dict[str, tuple[str, tuple[str, ...]]]
     n_eval: int | None
     horizons: tuple[float, ...]
@@ -112,13 +104,12 @@ class Budget:
         missing = sorted(fields - set(doc) - {"n_eval"})
         if unknown or missing:
             raise ValueError(f"budget {name}: unknown keys {unknown}, missing keys {missing}")
+        absent = sorted(set(METHODS) - set(doc["configs"]))
+        if absent:
+            raise ValueError(f"budget {name}: no [configs.{absent[0]}] table")
         n_eval = doc.get("n_eval")
         return cls(
             name=name,
-            ppo_sim_seconds=float(doc["ppo_sim_seconds"]),
-            ppo_tiny=bool(doc["ppo_tiny"]),
-            ppo_horizon=float(doc["ppo_horizon"]),
-            ppo_gamma=float(doc["ppo_gamma"]),
             configs={
                 m: (str(c["file"]), tuple(str(s) for s in c.get("set", ())))
                 for m, c in doc["configs"].items()
@@ -188,7 +179,7 @@ class ReproduceSettings:
     seed: int = 0
     n_eval: int | None = None
     workers: int = 0
-    success: str = "com"
+    success: str = "upright"
     integrator: str = "rk4"
     rtol: float | None = None
     atol: float | None = None

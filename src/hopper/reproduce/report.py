@@ -18,7 +18,7 @@ from hopper.io import provenance, write_json, write_npz
 from hopper.reproduce.budgets import LABELS, LEARNED, PRESET, RAIBERT, TRAINED
 from hopper.reproduce.evaluations import load_evaluation
 from hopper.reproduce.steps import Context, Named
-from hopper.reproduce.training import integrator_overrides, ppo_settings, training_of
+from hopper.reproduce.training import train_overrides, training_of
 from hopper.starts import StartSet
 
 __all__ = ["step_report"]
@@ -41,18 +41,9 @@ def _commands(ctx: Context, start: dict[str, Any], subset: bool) -> dict[str, st
         "everything": f"hopper reproduce --out {d} --method {s.method} --budget {s.budget} "
         f"--seed {s.seed}" + (f" --n-eval {s.n_eval}" if s.n_eval is not None else "") + num,
     }
-    if s.method == "ppo":
-        p = ppo_settings(s)
-        cmds["train"] = (
-            f"python scripts/train_ppo.py --sim-seconds {p.sim_seconds:g} --seed {p.seed} "
-            "--out train"
-            + (" --smoke" if plan.ppo_tiny else "")
-            + "   (then hopper.rl.ppo.export_controller and hopper.weights.save_controller)"
-        )
-    else:
-        file, overrides = plan.configs[s.method]
-        sets = "".join(f" --set '{o}'" for o in (*overrides, *integrator_overrides(s)))
-        cmds["train"] = f"hopper train --config {file}{sets} --seed {s.seed} --out train"
+    file, _ = plan.configs[s.method]
+    sets = "".join(f" --set '{o}'" for o in train_overrides(s))
+    cmds["train"] = f"hopper train --config {file}{sets} --seed {s.seed} --out train"
     net = "--controller network --weights trained.npz"
     cmds["evaluate"] = (
         f"hopper evaluate {net} --compare raibert --horizons {hs} "
@@ -207,8 +198,8 @@ def _write_report(
             "para",
             f"Method **{s.method}**, budget **{s.budget}**, seed {s.seed}. The trained "
             + (
-                "controller is learned from scratch (a randomly initialised PPO policy, no "
-                "controller given), on the model's equations only; "
+                "controller is PPO's policy, started from a behaviour clone of Raibert's "
+                "equations (paper §5.1) and trained in the stages of its configuration; "
                 if s.method == "ppo"
                 else "network starts from its imitation of Raibert's equations (paper §5.1); "
             )

@@ -355,7 +355,9 @@ def step_pictures(ctx: Context, named: dict[str, Named], deps: dict[str, str]) -
             )  # fmt: skip
         # Learning curve.
         if ctx.settings.method == "ppo":
-            plot_ppo_curve(read_json(out / "train" / "training.json"), out / "learning_curve.png")
+            stages = sorted((out / "train").glob("stage*/training.json"), key=_stage_number)
+            records = [read_json(f) for f in stages] or read_json(out / "train" / "training.json")
+            plot_ppo_curve(records, out / "learning_curve.png")
         else:
             plot_learning_curve(
                 out / "train" / "log.jsonl",
@@ -373,3 +375,8 @@ def step_pictures(ctx: Context, named: dict[str, Named], deps: dict[str, str]) -
         return {"pictures": outputs}
 
     return ctx.runner.run("pictures", "pictures", config, outputs, fn, total=None)
+
+
+def _stage_number(path: Path) -> int:
+    # train/stageK/training.json -> K (stage 10 after stage 9).
+    return int(path.parent.name.removeprefix("stage"))

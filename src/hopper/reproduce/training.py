@@ -1,9 +1,10 @@
 """The training step of a reproduction: PPO, the paper's recipe or CMA-ES into ``trained.npz``.
 
-``ppo`` trains with :func:`hopper.rl.ppo.train_ppo` and exports the policy as a sampled-and-held
-MLP controller; ``paper`` and ``cma-es`` run :class:`hopper.train.Trainer` in ``train/`` with the
-budget's configuration file and overrides (continuing an interrupted run of the same
-configuration from its checkpoint).
+Each method runs ``hopper train``'s own code in ``train/`` with the budget's configuration file
+and overrides (:attr:`hopper.reproduce.budgets.Budget.configs`), continuing an interrupted run
+of the same configuration from its checkpoint: ``ppo`` through :func:`hopper.rl.run.run_ppo`
+(its policy exported as a sampled-and-held MLP controller, every stage of a staged
+configuration in turn), ``paper`` and ``cma-es`` through :class:`hopper.train.Trainer`.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from hopper.reproduce.steps import Context, Named
 __all__ = [
     "integrator_overrides",
     "network_train_config",
+    "ppo_run_config",
     "ppo_settings",
     "step_train",
     "training_of",
@@ -27,16 +29,23 @@ __all__ = [
 
 def integrator_overrides(settings: ReproduceSettings) -> tuple[str, ...]:
     """The ``hopper train --set`` overrides that give the training the settings' integrator:
-    none under RK4 (the configuration's own), else ``objective.integrator`` and the
-    tolerances given."""
+    none under RK4 (the configuration's own), else ``objective.integrator`` (PPO:
+    ``ppo.integrator``) and the tolerances given."""
     from hopper.config import toml_value
 
     if settings.integrator == "rk4":
         return ()
     kw = settings.simulate_options
+    section = "ppo" if settings.method == "ppo" else "objective"
     return tuple(
-        f"objective.{k}={toml_value(kw[k])}" for k in ("integrator", "rtol", "atol") if k in kw
+        f"{section}.{k}={toml_value(kw[k])}" for k in ("integrator", "rtol", "atol") if k in kw
     )
+
+
+def train_overrides(settings: ReproduceSettings) -> tuple[str, ...]:
+    """Every ``--set`` of the training: the budget's, then the integrator's."""
+    _, overrides = settings.plan.configs[settings.method]
+    return (*overrides, *integrator_overrides(settings))
 
 
 def network_train_config(settings: ReproduceSettings) -> Any:
@@ -44,37 +53,42 @@ def network_train_config(settings: ReproduceSettings) -> Any:
     (and integrator: :func:`integrator_overrides`, applied after the budget's overrides)."""
     from hopper.config import load_config
 
-    file, overrides = settings.plan.configs[settings.method]
+    file, _ = settings.plan.configs[settings.method]
     return load_config(
         config_path(file),
-        (*overrides, *integrator_overrides(settings)),
+        train_overrides(settings),
         **{"run.seed": settings.seed, "run.workers": settings.workers},
     )
 
 
-def ppo_settings(settings: ReproduceSettings) -> Any:
-    """The :class:`hopper.rl.ppo.PPOSettings` of the settings' budget."""
-    from hopper.rl.ppo import PPOSettings
+def ppo_run_config(settings: ReproduceSettings) -> Any:
+    """The :class:`hopper.rl.run.PPORunConfig` of the budget's PPO configuration, with the
+    settings' seed and integrator; ``workers`` sets the simulator's threads (no result
+    changes: the batches give the same bits on any thread count)."""
+    from hopper.config import apply_overrides, read_toml, toml_value
+    from hopper.rl.run import ppo_config_from_dict
 
-    plan = settings.plan
-    # The episodes' integrator and tolerances, when not RK4 (PPO's adaptive steps keep the
-    # default bound: its settings have no max_step).
-    numerics = {k: v for k, v in settings.simulate_options.items() if k != "max_step"}
-    if plan.ppo_tiny:
-        return PPOSettings.smoke(seed=settings.seed, sim_seconds=plan.ppo_sim_seconds, **numerics)
-    return PPOSettings(
-        sim_seconds=plan.ppo_sim_seconds,
-        seed=settings.seed,
-        horizon=plan.ppo_horizon,
-        gamma=plan.ppo_gamma,
-        **numerics,
-    )
+    file, _ = settings.plan.configs["ppo"]
+    data = read_toml(config_path(file))
+    top = {"run.seed": settings.seed, "ppo.threads": settings.workers}
+    data = apply_overrides(data, [f"{k}={toml_value(v)}" for k, v in top.items()])
+    return ppo_config_from_dict(apply_overrides(data, train_overrides(settings)))
+
+
+def ppo_settings(settings: ReproduceSettings) -> Any:
+    """The :class:`hopper.rl.ppo.PPOSettings` of the PPO configuration's last stage."""
+    return ppo_run_config(settings).stage_settings()[-1]
 
 
 def _train_config(ctx: Context) -> dict[str, Any]:
     s = ctx.settings
     if s.method == "ppo":
-        return {"method": "ppo", "ppo": ppo_settings(s).to_dict()}
+        cfg = ppo_run_config(s).to_dict()
+        # Execution keys change no result: leave them out of the hash.
+        for key in ("threads", "torch_threads"):
+            cfg["ppo"].pop(key, None)
+        cfg["run"] = {"seed": cfg["run"]["seed"]}
+        return {"method": "ppo", "train_config": cfg}
     cfg = network_train_config(s).to_dict()
     # Execution keys change no result: leave them out of the hash.
     cfg["run"] = {k: v for k, v in cfg["run"].items() if k == "seed"}
@@ -88,7 +102,11 @@ def step_train(ctx: Context) -> dict[str, Any]:
         ["train/policy.zip", "train/training.json"] if s.method == "ppo" else ["train/report.json"]
     )
     fn = (lambda: _train_ppo(ctx)) if s.method == "ppo" else (lambda: _train_network(ctx))
-    total = ppo_settings(s).env_steps if s.method == "ppo" else None
+    total = (
+        sum(st.env_steps for st in ppo_run_config(s).stage_settings())
+        if s.method == "ppo"
+        else None
+    )
     return ctx.runner.run(
         "train",
         f"train ({s.method}, budget {s.budget}, seed {s.seed})",
@@ -108,38 +126,57 @@ def _fresh_dir(path: Path) -> None:
 
 
 def _train_ppo(ctx: Context) -> dict[str, Any]:
-    from hopper.rl.ppo import export_controller, save_run, train_ppo
-    from hopper.weights import save_controller
+    from hopper.rl.run import has_checkpoint, run_ppo
+    from hopper.weights import load_any_weights, save_weights
 
-    settings = ppo_settings(ctx.settings)
-    done = [0]
+    cfg = ppo_run_config(ctx.settings)
+    run_dir = ctx.out / "train"
+    resume = False
+    if has_checkpoint(run_dir):
+        # An interrupted run of the same configuration continues from its checkpoint (the stage
+        # it was in); anything else starts afresh.
+        try:
+            from hopper.rl.run import ppo_config_from_dict
 
-    def progress(row: dict[str, float]) -> None:
-        steps = int(row["env_steps"])
-        ctx.runner.advance(steps - done[0])
-        done[0] = steps
+            saved = ppo_config_from_dict(read_json(run_dir / "config.json")["config"])
+            resume = not cfg.changed_keys(saved)
+        except (ValueError, KeyError, TypeError, OSError):
+            resume = False
+    if not resume:
+        _fresh_dir(run_dir)
+    done = {"steps": 0, "stage": 0, "before": 0}
 
-    model, record = train_ppo(settings, progress=progress)
-    train_dir = ctx.out / "train"
-    _fresh_dir(train_dir)
-    save_run(train_dir, model, record)
-    controller = export_controller(model, record)
+    def on_row(stage: int, row: dict[str, float]) -> None:
+        if stage != done["stage"]:
+            done["before"], done["stage"] = done["steps"], stage
+        steps = done["before"] + int(row["env_steps"])
+        ctx.runner.advance(steps - done["steps"])
+        done["steps"] = steps
+
+    report = run_ppo(cfg, run_dir, resume=resume, on_row=on_row)
+    tr = report["training"]
+    w, spec, meta = load_any_weights(run_dir / "best.npz")
     info = {
         "method": "ppo",
-        "algorithm": record["algorithm"],
-        "simulations": record["episodes"],
+        "algorithm": tr["algorithm"],
+        "simulations": sum(int(st["episodes"]) for st in tr.get("stages", [tr])),
         "simulations_note": "episodes (one simulation from one start each)",
-        "simulated_seconds": record["simulated_seconds"],
-        "env_steps": record["env_steps"],
-        "wall_s": record["wall_s"],
-        "seed": settings.seed,
-        "settings": settings.to_dict(),
+        "simulated_seconds": tr.get("simulated_seconds_all_stages", tr["simulated_seconds"]),
+        "env_steps": sum(int(st["env_steps"]) for st in tr.get("stages", [tr])),
+        "wall_s": tr.get("wall_s_all_stages", tr["wall_s"]),
+        "seed": ctx.settings.seed,
+        "config": cfg.to_dict(),
     }
-    save_controller(
+    save_weights(
         ctx.out / "trained.npz",
-        controller,
+        w,
+        spec,
         model=ctx.model.to_dict(),
-        extra={"training": info, "source": "hopper reproduce --method ppo"},
+        extra={
+            **({"selection": meta["selection"]} if "selection" in meta else {}),
+            "training": info,
+            "source": "hopper reproduce --method ppo",
+        },
     )
     return info
 

@@ -179,6 +179,12 @@ class PPORunConfig:
             **({"stages": [dict(c) for c in self.stages]} if self.stages else {}),
         }
 
+    def changed_keys(self, other: PPORunConfig) -> list[str]:
+        """The dotted keys (``ppo.horizon``, ``stages.2``) in which ``other`` trains otherwise:
+        every key of :meth:`to_dict` but :attr:`RESUME_KEYS`."""
+        a, b = _flat(self.to_dict()), _flat(other.to_dict())
+        return [k for k in {**a, **b} if a.get(k) != b.get(k) and k not in self.RESUME_KEYS]
+
     def stage_settings(
         self, previous_policy: Callable[[int], str] | None = None
     ) -> list[PPOSettings]:
@@ -195,6 +201,18 @@ class PPORunConfig:
                 s = s.replace(warm_start=prev)
             out.append(s)
         return out
+
+
+def _flat(d: dict[str, Any]) -> dict[str, Any]:
+    # Sections by key; an array of tables ([[stages]]) by table number, counted from 1.
+    flat: dict[str, Any] = {}
+    for sec, body in d.items():
+        if isinstance(body, list):
+            for k, table in enumerate(body, start=1):
+                flat[f"{sec}.{k}"] = table
+        else:
+            flat.update({f"{sec}.{k}": v for k, v in body.items()})
+    return flat
 
 
 def has_checkpoint(out: Path) -> bool:
@@ -301,8 +319,12 @@ def run_ppo(
     resume: bool = False,
     log: Callable[[str], object] | None = None,
     progress_seconds: float = 30.0,
+    on_row: Callable[[int, dict[str, float]], object] | None = None,
 ) -> dict[str, Any]:
     """Train (or resume) PPO in ``out``, export, evaluate and report; returns the report.
+
+    ``on_row(stage, row)`` receives every learning-curve row (stage counted from 1; ``row`` as
+    in ``log.jsonl``, its counters the stage's own): where a caller keeps a progress bar.
 
     A staged configuration (:attr:`PPORunConfig.stages`) trains its stages one after the other,
     stage ``k`` in ``out/stageK`` from stage ``k - 1``'s ``policy.zip``; ``resume`` skips the
@@ -342,7 +364,7 @@ def run_ppo(
         model, record = _train_stage(
             settings, d, cfg.checkpoint_seconds, resume=resume, say=say, label=label,
             progress_seconds=progress_seconds, picker=picker if last else None,
-            run_log=out / "log.jsonl" if staged else None, stage=k if staged else None,
+            run_log=out / "log.jsonl" if staged else None, stage=k, on_row=on_row,
         )  # fmt: skip
         if staged:
             save_run(d, model, record)
@@ -368,7 +390,9 @@ def run_ppo(
         if picker.best > final_score and picker.best_controller is not None:
             controller = picker.best_controller
     save_controller(out / "best.npz", controller, extra=extra)
-    _plot_curve(records, out / "learning_curve.png")
+    from hopper.viz.learning import plot_ppo_curve
+
+    plot_ppo_curve(records, out / "learning_curve.png")
     numerics = (
         f"dt {cfg.eval.dt:g} s"
         if cfg.eval.integrator == "rk4"
@@ -390,7 +414,8 @@ def _train_stage(
     progress_seconds: float,
     picker: _Picker | None,
     run_log: Path | None,
-    stage: int | None,
+    stage: int,
+    on_row: Callable[[int, dict[str, float]], object] | None,
 ) -> tuple[Any, dict[str, Any]]:
     """One PPO training in ``out`` (its ``log.jsonl`` and ``checkpoint/``): from the checkpoint
     there when ``resume`` and it exists, else afresh.  ``run_log`` also receives every
@@ -423,6 +448,8 @@ def _train_stage(
         if run_log is not None:
             with open(run_log, "a", encoding="utf-8") as fh:
                 fh.write(json.dumps({"stage": stage, **row}) + "\n")
+        if on_row is not None:
+            on_row(stage, row)
         now = time.monotonic()
         if now - last["checkpoint"] >= checkpoint_seconds:
             checkpoint(model, record)
@@ -512,39 +539,6 @@ class _Picker:
 
 def _short(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "curve"}
-
-
-def _plot_curve(records: list[dict[str, Any]], path: Path) -> None:
-    """Mean episode length against simulated training time, stage after stage."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from hopper.viz.maps import save_figure
-
-    fig = Figure(figsize=(8, 4.2), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    offset = 0.0
-    for k, record in enumerate(records, start=1):
-        curve = record.get("curve") or []
-        name = f"stage {k}" if len(records) > 1 else None
-        line = ax.plot(
-            [offset + r["simulated_s"] for r in curve], [r["mean_episode_s"] for r in curve],
-            lw=1.4, label=name,
-        )[0]  # fmt: skip
-        end = offset + float(record.get("simulated_seconds", 0.0))
-        ax.hlines(record["env"]["horizon"], offset, end, color=line.get_color() if name else "0.5",
-                  lw=0.8, ls="--", label="episode length" if k == 1 else "_nolegend_")  # fmt: skip
-        if k > 1:
-            ax.axvline(offset, color="0.7", lw=0.8)
-        offset = end
-    ax.set_xlabel("simulated training time [s]")
-    ax.set_ylabel("mean episode length [s] (last 100)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
-    episodes = sum(int(r["episodes"]) for r in records)
-    ax.set_title(f"PPO (seed {records[-1]['seed']}): {episodes} episodes", fontsize="medium")
-    save_figure(fig, path)
 
 
 def _evaluate(

@@ -108,31 +108,46 @@ def plot_learning_curve(
     return target
 
 
-def plot_ppo_curve(record: dict[str, Any], path: str | os.PathLike[str]) -> Path:
+def plot_ppo_curve(
+    records: dict[str, Any] | list[dict[str, Any]], path: str | os.PathLike[str]
+) -> Path:
     """PPO's learning curve: mean episode length [s] against simulated training time [s] (PNG).
 
-    ``record`` is PPO's ``training.json`` (:func:`hopper.rl.ppo.save_run`): its ``curve`` rows
-    hold ``simulated_s`` and ``mean_episode_s``.
+    ``records`` is PPO's ``training.json`` (:func:`hopper.rl.ppo.save_run`), or one per stage of
+    a staged run (:mod:`hopper.rl.run`), drawn one after the other: their ``curve`` rows hold
+    ``simulated_s`` and ``mean_episode_s``.
     """
     from hopper.viz.strobe import save_figure
 
-    curve = record.get("curve") or []
-    x = np.array([r["simulated_s"] for r in curve], dtype=float)
-    y = np.array([r["mean_episode_s"] for r in curve], dtype=float)
-    horizon = float(record.get("env", {}).get("horizon", 5.0))
+    stages = [records] if isinstance(records, dict) else list(records)
     fig = Figure(figsize=(8, 4.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    ax.plot(x, y, marker="o" if x.size < 30 else None, ms=3, lw=1.5, color="tab:blue")
-    ax.axhline(horizon, color="0.4", lw=0.8, ls="--", label=f"horizon T = {horizon:g} s")
+    offset, top = 0.0, 0.0
+    for k, record in enumerate(stages, start=1):
+        curve = record.get("curve") or []
+        x = offset + np.array([r["simulated_s"] for r in curve], dtype=float)
+        y = np.array([r["mean_episode_s"] for r in curve], dtype=float)
+        horizon = float(record.get("env", {}).get("horizon", 5.0))
+        end = offset + float(record.get("simulated_seconds", 0.0))
+        color = "tab:blue" if len(stages) == 1 else f"C{(k - 1) % 10}"
+        ax.plot(x, y, marker="o" if x.size < 30 else None, ms=3, lw=1.5, color=color,
+                label=f"stage {k}" if len(stages) > 1 else None)  # fmt: skip
+        ax.hlines(horizon, offset, end, color="0.4", lw=0.8, ls="--",
+                  label=f"horizon T = {horizon:g} s")  # fmt: skip
+        if k > 1:
+            ax.axvline(offset, color="0.75", lw=0.8)
+        offset, top = end, max(top, horizon)
     ax.set_xlabel("simulated training time [s] (all episodes, up to the falls)")
     ax.set_ylabel("mean episode length [s] (last 100 episodes)")
-    ax.set_ylim(0.0, horizon * 1.05)
+    ax.set_ylim(0.0, top * 1.05)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
+    episodes = sum(int(r.get("episodes") or 0) for r in stages)
+    what = f"{len(stages)} stages, " if len(stages) > 1 else ""
     ax.set_title(
-        f"PPO learning curve (seed {record.get('seed')}, {record.get('episodes')} episodes, "
-        f"{float(record.get('simulated_seconds', 0.0)):.0f} simulated s)",
+        f"PPO learning curve (seed {stages[-1].get('seed')}, {what}{episodes} episodes, "
+        f"{offset:.0f} simulated s)",
         fontsize="medium",
     )
     return save_figure(fig, path)
