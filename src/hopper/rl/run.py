@@ -515,7 +515,10 @@ class _Picker:
         sim = float(record["curve"][-1]["simulated_s"])
         controller = export_controller(model, record)
         ros = self.score(controller)
-        self.points.append({"simulated_s": sim, "ros": ros})
+        # The stage's wall time at the checkpoint too: validation ROS against wall time.
+        self.points.append(
+            {"simulated_s": sim, "wall_s": float(record["curve"][-1]["wall_s"]), "ros": ros}
+        )
         if ros > self.best:
             self.best, self.best_at, self.best_controller = ros, sim, controller
             save_controller(self.out / "selected.npz", controller,
