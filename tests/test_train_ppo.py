@@ -157,6 +157,8 @@ def test_a_staged_run_gives_the_bits_of_two_runs_and_resumes_by_stage(tmp_path: 
     report = json.loads((out / "report.json").read_text())
     assert [st["env"]["horizon"] for st in report["training"]["stages"]] == [2.0, 1.0]
     assert report["config"]["stages"] == [{}, {"horizon": 1.0, "learning_rate": 1e-4}]
+    episodes = sum(st["episodes"] for st in report["training"]["stages"])
+    assert f"{episodes} episodes" in (out / "report.md").read_text()
 
     first, second = tmp_path / "first", tmp_path / "second"
     assert main(["train", "--config", SMOKE, "--out", str(first), "--set", "eval.n=2"]) == 0

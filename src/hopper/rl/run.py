@@ -618,16 +618,17 @@ def _markdown(r: dict[str, Any]) -> str:
         "",
         "## Training",
         "",
-        f"- PPO, seed {tr['seed']}, {tr['n_envs']} hoppers; {tr['simulated_seconds']:.0f} "
-        f"simulated s, {tr['episodes']} episodes, {tr['wall_s']:.0f} s of wall time"
+        f"- PPO, seed {tr['seed']}, {tr['n_envs']} hoppers; "
+        f"{tr.get('simulated_seconds_all_stages', tr['simulated_seconds']):.0f} simulated s, "
+        f"{sum(int(st['episodes']) for st in tr.get('stages', [tr]))} episodes, "
+        f"{tr.get('wall_s_all_stages', tr['wall_s']):.0f} s of wall time"
         + (" (resumed from a checkpoint)" if tr.get("resumed") else "")
         + ".",
-        f"- warm start: {tr.get('warm_start', {}).get('kind', 'none')}.",
+        f"- warm start: {(tr.get('stages') or [tr])[0].get('warm_start', {}).get('kind', 'none')}.",
         *(
             [
                 f"- {len(tr['stages'])} stages, {tr['simulated_seconds_all_stages']:.0f} "
-                f"simulated s and {tr['wall_s_all_stages']:.0f} s of wall time in all; the "
-                "figures above are the last stage's: "
+                f"simulated s and {tr['wall_s_all_stages']:.0f} s of wall time in all: "
                 + "; ".join(
                     f"stage {k}: horizon {st['env']['horizon']:g} s, learning rate "
                     f"{st['settings']['learning_rate']:g}, {st['simulated_seconds']:.0f} s, "
