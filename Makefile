@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet -c requirements.lock -e '.[dev,gym,rl,dask,export]'
 	touch $(STAMP)
 
-## The main job, with defaults: train, evaluate, map and report (about 15 minutes on 2 quiet cores: see README, Quick start).
+## The main job, with defaults: train, evaluate, map and report (about 12.5 minutes on 2 quiet cores: see README, Quick start).
 run: $(STAMP)
 	$(BIN)/hopper reproduce --out $(OUT)/reproduce
 
