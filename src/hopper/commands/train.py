@@ -290,7 +290,13 @@ def _run_ppo(args: argparse.Namespace) -> int:
     from hopper.config import ConfigError
     from hopper.io import read_json
     from hopper.rl.ppo import require_rl
-    from hopper.rl.run import PPORunConfig, has_checkpoint, ppo_config_from_dict, run_ppo
+    from hopper.rl.run import (
+        PPORunConfig,
+        has_checkpoint,
+        ppo_config_from_dict,
+        run_ppo,
+        training_totals,
+    )
 
     try:
         require_rl()
@@ -341,11 +347,10 @@ def _run_ppo(args: argparse.Namespace) -> int:
         parts.append(
             f"{name} " + ", ".join(f"{c} {by['criteria'][c]['ros']:.4f}" for c in by["criteria"])
         )
-    tr = report["training"]
+    total = training_totals(report["training"])
     log(
-        f"done: {tr.get('simulated_seconds_all_stages', tr['simulated_seconds']):.0f} simulated "
-        f"s in {tr.get('wall_s_all_stages', tr['wall_s']):.0f} s; ROS@{T:g}s on {cfg.eval.n} "
-        "frozen starts: " + "; ".join(parts)
+        f"done: {total['simulated_seconds']:.0f} simulated s in {total['wall_s']:.0f} s; "
+        f"ROS@{T:g}s on {cfg.eval.n} frozen starts: " + "; ".join(parts)
     )
     print(str(out / "report.md"))
     return 0

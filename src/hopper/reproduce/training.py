@@ -126,7 +126,7 @@ def _fresh_dir(path: Path) -> None:
 
 
 def _train_ppo(ctx: Context) -> dict[str, Any]:
-    from hopper.rl.run import has_checkpoint, run_ppo
+    from hopper.rl.run import has_checkpoint, ppo_config_from_dict, run_ppo, training_totals
     from hopper.weights import load_any_weights, save_weights
 
     cfg = ppo_run_config(ctx.settings)
@@ -136,8 +136,6 @@ def _train_ppo(ctx: Context) -> dict[str, Any]:
         # An interrupted run of the same configuration continues from its checkpoint (the stage
         # it was in); anything else starts afresh.
         try:
-            from hopper.rl.run import ppo_config_from_dict
-
             saved = ppo_config_from_dict(read_json(run_dir / "config.json")["config"])
             resume = not cfg.changed_keys(saved)
         except (ValueError, KeyError, TypeError, OSError):
@@ -154,16 +152,16 @@ def _train_ppo(ctx: Context) -> dict[str, Any]:
         done["steps"] = steps
 
     report = run_ppo(cfg, run_dir, resume=resume, on_row=on_row)
-    tr = report["training"]
+    total = training_totals(report["training"])
     w, spec, meta = load_any_weights(run_dir / "best.npz")
     info = {
         "method": "ppo",
-        "algorithm": tr["algorithm"],
-        "simulations": sum(int(st["episodes"]) for st in tr.get("stages", [tr])),
+        "algorithm": report["training"]["algorithm"],
+        "simulations": int(total["episodes"]),
         "simulations_note": "episodes (one simulation from one start each)",
-        "simulated_seconds": tr.get("simulated_seconds_all_stages", tr["simulated_seconds"]),
-        "env_steps": sum(int(st["env_steps"]) for st in tr.get("stages", [tr])),
-        "wall_s": tr.get("wall_s_all_stages", tr["wall_s"]),
+        "simulated_seconds": total["simulated_seconds"],
+        "env_steps": int(total["env_steps"]),
+        "wall_s": total["wall_s"],
         "seed": ctx.settings.seed,
         "config": cfg.to_dict(),
     }

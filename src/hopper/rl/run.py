@@ -54,7 +54,14 @@ from hopper.config import ConfigError
 from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
-__all__ = ["PPORunConfig", "has_checkpoint", "is_ppo_config", "ppo_config_from_dict", "run_ppo"]
+__all__ = [
+    "PPORunConfig",
+    "has_checkpoint",
+    "is_ppo_config",
+    "ppo_config_from_dict",
+    "run_ppo",
+    "training_totals",
+]
 
 CHECKPOINT_DIR = "checkpoint"
 _SECTIONS = ("schedule", "run", "ppo", "stages", "eval", "select")
@@ -275,12 +282,6 @@ def _stages_from(
     raw: Any, ppo: Mapping[str, Any], seed: Any, known: set[str]
 ) -> tuple[tuple[tuple[str, Any], ...], ...]:
     """``[[stages]]`` checked: a list of tables of PPO settings, each valid over ``[ppo]``."""
-    if isinstance(raw, Mapping):
-        # ``--set stages.K.key=value`` builds a table keyed by stage number.
-        items = sorted(raw.items(), key=lambda kv: str(kv[0]))
-        if not all(str(k).isdigit() and int(k) >= 1 for k, _ in items):
-            raise ConfigError("stages", dict(raw), "a list of stage tables ([[stages]])")
-        raw = [v for _, v in sorted(items, key=lambda kv: int(kv[0]))]
     if not isinstance(raw, list | tuple):
         raise ConfigError("stages", raw, "a list of stage tables ([[stages]])")
     out = []
@@ -371,12 +372,7 @@ def run_ppo(
         records.append(record)
     record = records[-1]
     if staged:
-        record = {
-            **record,
-            "stages": [_short(r) for r in records],
-            "wall_s_all_stages": sum(float(r["wall_s"]) for r in records),
-            "simulated_seconds_all_stages": sum(float(r["simulated_seconds"]) for r in records),
-        }
+        record = {**record, "stages": [_short(r) for r in records]}
     save_run(out, model, record)
     controller = export_controller(model, record)
     from hopper.weights import save_controller
@@ -540,6 +536,16 @@ class _Picker:
         }
 
 
+def training_totals(training: Mapping[str, Any]) -> dict[str, float]:
+    """Simulated seconds, wall time [s], episodes and environment steps of a PPO run's
+    training record, summed over its stages (``training["stages"]``) when it has them."""
+    stages = training.get("stages") or [training]
+    return {
+        key: sum(float(st[key]) for st in stages)
+        for key in ("simulated_seconds", "wall_s", "episodes", "env_steps")
+    }
+
+
 def _short(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "curve"}
 
@@ -592,6 +598,7 @@ def _evaluate(
 
 def _markdown(r: dict[str, Any]) -> str:
     ev, tr = r["eval"], r["training"]
+    total = training_totals(tr)
     hs = ev["horizons"]
     lines = [
         "# Training report (PPO)",
@@ -618,17 +625,14 @@ def _markdown(r: dict[str, Any]) -> str:
         "",
         "## Training",
         "",
-        f"- PPO, seed {tr['seed']}, {tr['n_envs']} hoppers; "
-        f"{tr.get('simulated_seconds_all_stages', tr['simulated_seconds']):.0f} simulated s, "
-        f"{sum(int(st['episodes']) for st in tr.get('stages', [tr]))} episodes, "
-        f"{tr.get('wall_s_all_stages', tr['wall_s']):.0f} s of wall time"
+        f"- PPO, seed {tr['seed']}, {tr['n_envs']} hoppers; {total['simulated_seconds']:.0f} "
+        f"simulated s, {total['episodes']:.0f} episodes, {total['wall_s']:.0f} s of wall time"
         + (" (resumed from a checkpoint)" if tr.get("resumed") else "")
         + ".",
         f"- warm start: {(tr.get('stages') or [tr])[0].get('warm_start', {}).get('kind', 'none')}.",
         *(
             [
-                f"- {len(tr['stages'])} stages, {tr['simulated_seconds_all_stages']:.0f} "
-                f"simulated s and {tr['wall_s_all_stages']:.0f} s of wall time in all: "
+                f"- {len(tr['stages'])} stages: "
                 + "; ".join(
                     f"stage {k}: horizon {st['env']['horizon']:g} s, learning rate "
                     f"{st['settings']['learning_rate']:g}, {st['simulated_seconds']:.0f} s, "
