@@ -75,7 +75,10 @@ def _require_onnx() -> Any:
 
 def exportable(controller: Controller) -> bool:
     """True for the controllers with weights that :func:`onnx_model` can write."""
-    return isinstance(controller, NetworkController | MlpController)
+    if isinstance(controller, MlpController):
+        # A gated pair switches between two graphs on the body angle; not written (yet).
+        return not controller.spec.gated
+    return isinstance(controller, NetworkController)
 
 
 def architecture(controller: NetworkController | MlpController) -> str:
@@ -108,8 +111,9 @@ def onnx_model(
     """
     if not exportable(controller):
         raise ValueError(
-            f"controller {controller.name!r} has no weights to export; allowed: a network or "
-            "MLP controller (network, learned, paper-learned or a weights file)"
+            f"controller {controller.name!r} cannot be exported; allowed: a network or a single "
+            "MLP controller (network, paper-learned, learned-com or a weights file), not a gated "
+            "pair of MLPs"
         )
     assert isinstance(controller, NetworkController | MlpController)
     if dtype not in DTYPES:

@@ -124,7 +124,7 @@ def load_any_weights(
 
 def _architecture(spec: NetworkSpec | MlpSpec) -> str:
     if isinstance(spec, MlpSpec):
-        return "-".join(str(n) for n in spec.layer_sizes) + " MLP"
+        return spec.architecture
     return f"9-{spec.n_hidden}-2"
 
 

@@ -177,7 +177,7 @@ class MlpController(Controller):
     kind: int = KIND_MLP
 
     def __post_init__(self) -> None:
-        arch = f"a {'-'.join(str(n) for n in self.spec.layer_sizes)} MLP"
+        arch = f"a {self.spec.architecture}"
         object.__setattr__(self, "weights", _population(self.weights, self.spec.n_params, arch))
 
     @property

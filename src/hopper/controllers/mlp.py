@@ -19,6 +19,16 @@ for each layer ``l = 1 .. L+1`` in order, ``W_l (n_l, n_{l-1})`` row-major, then
 The packed specification vector read by the kernel is the 9-25-2 network's
 (:meth:`NetworkSpec.to_array`: shifts, scales, output lows, output highs) followed by ``L`` and
 the hidden sizes.
+
+**Gated pair.** With ``gate > 0`` the controller is two networks of the same shape, one weight
+vector after the other: the first (the *inner* network) acts while the body is within
+``gate`` of upright, ``|wrap(phi)| <= gate``, the second (the *outer* one) beyond.  It is the
+explicit switch between the drop phase far from upright and the upright hopping that one
+network could not hold apart (``docs/results/distill_recoveries/``): the outer network can be
+trained for the drops near upside down while the inner one keeps hopping exactly as before.
+The test is made on the sampled state, so it switches only at the sample instants of the hold
+(a gated controller must be sampled, ``control_period > 0``); the packed specification then
+ends with ``gate`` and the parameter count of one network.
 """
 
 from __future__ import annotations
@@ -66,6 +76,14 @@ class MlpSpec:
         default=0.01,
         metadata={"unit": "s", "source": "the environment's control step; 0 = every stage"},
     )
+    gate: float = field(
+        default=0.0,
+        metadata={
+            "unit": "rad",
+            "doc": "0: one network; > 0: two, the first acting while |wrap(phi)| <= gate, the "
+            "second beyond (module docstring)",
+        },
+    )
 
     def __post_init__(self) -> None:
         hidden = tuple(self.hidden)
@@ -77,6 +95,18 @@ class MlpSpec:
         if not (math.isfinite(self.control_period) and self.control_period >= 0.0):
             raise ValueError(
                 f"control_period={self.control_period!r} must be a non-negative number of seconds"
+            )
+        if not (isinstance(self.gate, int | float) and math.isfinite(self.gate)):
+            raise ValueError(f"gate={self.gate!r} must be a number of radians in [0, pi)")
+        object.__setattr__(self, "gate", float(self.gate))
+        if not 0.0 <= self.gate < math.pi:
+            raise ValueError(f"gate={self.gate!r} must lie in [0, pi) rad (0: one network)")
+        if self.gate > 0.0 and self.control_period == 0.0:
+            # Evaluated at every stage, the switch would be a discontinuity of the vector
+            # field inside a step, which neither integrator locates.
+            raise ValueError(
+                f"gate={self.gate!r} needs a sampled controller (control_period > 0); the switch "
+                "is made at the sample instants"
             )
         # The scalings and ranges are validated by the network's own specification.
         self.network_spec()
@@ -96,20 +126,56 @@ class MlpSpec:
         return (N_INPUTS, *self.hidden, N_OUTPUTS)
 
     @property
-    def n_params(self) -> int:
+    def architecture(self) -> str:
+        """``"9-64-64-2 MLP"``, or ``"two 9-64-64-2 MLPs gated at |phi| = 2 rad"``."""
+        one = "-".join(str(n) for n in self.layer_sizes)
+        return f"two {one} MLPs gated at |phi| = {self.gate:g} rad" if self.gated else f"{one} MLP"
+
+    @property
+    def gated(self) -> bool:
+        """Two networks switched on the body angle (``gate > 0``)."""
+        return self.gate > 0.0
+
+    @property
+    def net_params(self) -> int:
+        """Parameters of one network."""
         sizes = self.layer_sizes
         return sum(sizes[i + 1] * (sizes[i] + 1) for i in range(len(sizes) - 1))
 
+    @property
+    def n_params(self) -> int:
+        """Parameters of the controller: one network, or both of a gated pair."""
+        return self.net_params * (2 if self.gated else 1)
+
+    def networks(self, weights: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The flat vector of each network: ``(w,)``, or ``(inner, outer)`` when gated."""
+        w = np.asarray(weights)
+        if w.shape != (self.n_params,):
+            raise ValueError(f"weights has shape {w.shape}; expected ({self.n_params},)")
+        n = self.net_params
+        return (w[:n], w[n:]) if self.gated else (w,)
+
+    def single(self) -> MlpSpec:
+        """The specification of one network of the pair (itself when not gated)."""
+        return dataclasses.replace(self, gate=0.0)
+
     def to_array(self) -> np.ndarray:
-        """The packed ``(22 + 1 + L,)`` specification read by the kernel."""
+        """The packed ``(22 + 1 + L,)`` specification read by the kernel (gated: ``+ 2``)."""
         head = self.network_spec().to_array()
-        return np.concatenate([head, [float(len(self.hidden))], np.asarray(self.hidden, float)])
+        parts = [head, np.array([float(len(self.hidden))]), np.asarray(self.hidden, float)]
+        if self.gated:
+            parts.append(np.array([self.gate, float(self.net_params)]))
+        return np.concatenate(parts)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         for k, v in d.items():
             if isinstance(v, tuple):
                 d[k] = list(v)
+        if not self.gated:
+            # One network: the dictionary (weight files, configurations, cache keys) of before
+            # the gated pair existed.
+            del d["gate"]
         d["kind"] = "mlp"
         return d
 
@@ -131,10 +197,11 @@ class MlpSpec:
         return cls(**kw)
 
     def unflatten(self, weights: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Views ``[(W_1, b_1), ..., (W_{L+1}, b_{L+1})]`` onto a flat ``(n_params,)`` vector."""
+        """Views ``[(W_1, b_1), ..., (W_{L+1}, b_{L+1})]`` onto the flat ``(net_params,)``
+        vector of one network (of a gated pair: one of :meth:`networks`)."""
         w = np.asarray(weights)
-        if w.shape != (self.n_params,):
-            raise ValueError(f"weights has shape {w.shape}; expected ({self.n_params},)")
+        if w.shape != (self.net_params,):
+            raise ValueError(f"weights has shape {w.shape}; expected ({self.net_params},)")
         sizes = self.layer_sizes
         out = []
         k = 0
@@ -165,8 +232,19 @@ class MlpSpec:
 
 def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) -> np.ndarray:
     """Reference (NumPy) actions in ``[-1, 1]``: states (..., 12) -> (..., 2)."""
-    a = spec.network_spec().scale_inputs(states)
-    layers = spec.unflatten(np.asarray(weights, dtype=np.float64))
+    x = np.asarray(states, dtype=np.float64)
+    nets = spec.networks(np.asarray(weights, dtype=np.float64))
+    scaled = spec.network_spec().scale_inputs(x)
+    out = [_forward(scaled, spec.unflatten(w)) for w in nets]
+    if not spec.gated:
+        return out[0]
+    phi = x[..., PHI]
+    # hopper.state.wrap_angle's formula, elementwise.
+    inner = np.abs(phi - 2.0 * math.pi * np.floor((phi + math.pi) / (2.0 * math.pi))) <= spec.gate
+    return np.where(inner[..., None], out[0], out[1])
+
+
+def _forward(a: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     for W, b in layers[:-1]:
         a = np.tanh(a @ W.T + b)
     W, b = layers[-1]
@@ -219,9 +297,21 @@ def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float
 
 
 @njit(cache=True)
+def mlp_gated_weights(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> np.ndarray:
+    """The weights acting at state ``x``: ``w`` itself, or one network of a gated pair."""
+    tail = NS_MLP_LAYERS + 1 + int(netspec[NS_MLP_LAYERS])
+    if netspec.shape[0] <= tail:
+        return w
+    n = int(netspec[tail + 1])
+    if abs(wrap_angle(x[PHI])) <= netspec[tail]:
+        return w[:n]
+    return w[n : 2 * n]
+
+
+@njit(cache=True)
 def mlp_control(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
     """Controls ``(u0 [N m], u1 [m/s])`` of one state: ``c + h * a`` per actuator."""
-    a0, a1 = mlp_action(x, w, netspec)
+    a0, a1 = mlp_action(x, mlp_gated_weights(x, w, netspec), netspec)
     # The map of hopper.controllers.ranges, which HopperEnvConfig's actions share, so a policy
     # run here and in the environment sees bit-identical controls.
     return (

@@ -166,6 +166,22 @@ class PPOSettings:
     hard_start_angle: float = field(
         default=1.5, metadata={"unit": "rad", "doc": "least |phi| of the curriculum's drops"}
     )
+    gate: float = field(
+        default=0.0,
+        metadata={"unit": "rad", "doc": "> 0: train the outer network of a gated pair: 'inner' "
+                  "acts while |wrap(phi)| <= gate, PPO's actor beyond (hopper.rl.gated); 0: the "
+                  "actor is the whole controller"},
+    )  # fmt: skip
+    inner: str = field(
+        default="",
+        metadata={"doc": "the fixed inner network of the gated pair: a weight file of one MLP "
+                  "(or a shipped name) with the hidden sizes net_arch"},
+    )  # fmt: skip
+    reset_noise: bool = field(
+        default=False,
+        metadata={"doc": "after a policy .zip warm start, set the action noise to log_std_init "
+                  "(false: keep the file's)"},
+    )  # fmt: skip
     bc_starts: int = field(default=2000, metadata={"doc": "drops demonstrated for 'raibert'"})
     bc_epochs: int = field(default=30, metadata={"doc": "epochs of behaviour cloning"})
 
@@ -229,6 +245,26 @@ class PPOSettings:
                 f"net_arch={self.net_arch!r} must be positive layer sizes, e.g. (64, 64)"
             )
         object.__setattr__(self, "net_arch", arch)
+        _finite("gate", self.gate, low=0.0)
+        if self.gate >= math.pi:
+            raise ValueError(f"gate={self.gate!r} must lie in [0, pi) rad (0: no gated pair)")
+        if not isinstance(self.inner, str):
+            raise ValueError(f"inner={self.inner!r} must be a weight file or a shipped name")
+        if not isinstance(self.reset_noise, bool):
+            raise ValueError(f"reset_noise={self.reset_noise!r} must be true or false")
+        if (self.gate > 0.0) != bool(self.inner):
+            raise ValueError(
+                f"gate={self.gate!r} and inner={self.inner!r}: a gated pair needs both, a whole "
+                "controller neither"
+            )
+
+    def inner_controller(self) -> Any:
+        """The pair's :class:`hopper.rl.gated.InnerController` (None without a gate)."""
+        if self.gate == 0.0:
+            return None
+        from hopper.rl.gated import inner_controller
+
+        return inner_controller(self.inner, self.gate, self.net_arch)
 
     @classmethod
     def smoke(cls, **changes: Any) -> PPOSettings:
@@ -270,6 +306,11 @@ class PPOSettings:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
         d["plant"] = dict(self.plant)
+        # Settings added later are left out at their defaults, so the records (and every hash
+        # of them) of the runs before they existed stay as they were.
+        for name in ("gate", "inner", "reset_noise"):
+            if d[name] == _DEFAULTS[name]:
+                del d[name]
         return d
 
     @classmethod
@@ -282,6 +323,9 @@ class PPOSettings:
         if "net_arch" in kw:
             kw["net_arch"] = tuple(int(h) for h in kw["net_arch"])
         return cls(**kw)
+
+
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(PPOSettings)}
 
 
 def _env_config(settings: PPOSettings) -> Any:
@@ -380,6 +424,7 @@ def train_ppo(
     torch.set_num_threads(settings.torch_threads)
     cfg = _env_config(settings)
     spec = NetworkSpec()  # model.md §6 input scaling, shared with the paper's network
+    inner = settings.inner_controller()
     venv = make_sb3_vec_env(
         settings.n_envs,
         config=cfg,
@@ -392,7 +437,13 @@ def train_ppo(
     venv.seed(settings.seed + 1_000_003 * int(before.get("env_steps", 0)))
     venv.batch.simulated_time = float(before.get("simulated_seconds", 0.0))
     venv.episodes = int(before.get("episodes", 0))
-    monitored = VecMonitor(venv)
+    if inner is not None:
+        from hopper.rl.gated import mask_callback, wrap_env
+
+        acting = wrap_env(venv, inner)
+        monitored = VecMonitor(acting)
+    else:
+        monitored = VecMonitor(venv)
     env_steps = settings.env_steps
     curve: list[dict[str, float]] = list(before.get("curve", []))
     wall_before = float(before.get("wall_s", 0.0))
@@ -436,6 +487,9 @@ def train_ppo(
             gae_lambda=settings.gae_lambda,
             clip_range=settings.clip_range,
             ent_coef=settings.ent_coef,
+            # A gated pair's advantages are normalised by its mask callback, over the actor's
+            # own steps only (hopper.rl.gated).
+            normalize_advantage=inner is None,
             policy_kwargs={
                 "net_arch": {"pi": list(settings.net_arch), "vf": list(settings.net_arch)},
                 "log_std_init": settings.log_std_init,
@@ -478,6 +532,7 @@ def train_ppo(
                 "torch_threads": settings.torch_threads,
             },
             "warm_start": warm,
+            **({"gated": inner.to_dict()} if inner is not None else {}),
             "resumed": resume is not None or bool(before.get("resumed")),
             "curve": curve,
             "versions": _versions(),
@@ -486,7 +541,12 @@ def train_ppo(
 
     remaining = max(0, env_steps - int(model.num_timesteps))
     if remaining:
-        model.learn(total_timesteps=remaining, callback=Curve(), reset_num_timesteps=resume is None)
+        from stable_baselines3.common.callbacks import CallbackList
+
+        callback = CallbackList([mask_callback(acting), Curve()]) if inner is not None else Curve()
+        model.learn(
+            total_timesteps=remaining, callback=callback, reset_num_timesteps=resume is None
+        )
     record = _record(model, time.perf_counter() - t_start)
     return model, record
 
@@ -539,6 +599,12 @@ def _warm_start(model: Any, settings: PPOSettings, cfg: Any, spec: Any) -> dict[
                 f"{list(settings.net_arch)}: {str(exc).splitlines()[0]}"
             ) from exc
         kind = "policy and value copied from a Stable-Baselines3 file"
+        if settings.reset_noise:
+            import torch
+
+            with torch.no_grad():
+                model.policy.log_std.fill_(settings.log_std_init)
+            kind += f", action noise reset to log_std_init = {settings.log_std_init:g}"
         return {"kind": kind, "file": str(source)}
     from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
 
@@ -604,7 +670,7 @@ def export_controller(model: Any, record: dict[str, Any]) -> Any:
 
     env = record["env"]
     scaling = record["observation_scaling"]
-    return mlp_controller_from_sb3(
+    actor = mlp_controller_from_sb3(
         model,
         control_period=float(env["control_dt"]),
         input_shift=scaling["input_shift"],
@@ -612,3 +678,17 @@ def export_controller(model: Any, record: dict[str, Any]) -> Any:
         u0_range=(float(env["u0_range"][0]), float(env["u0_range"][1])),
         u1_range=(float(env["u1_range"][0]), float(env["u1_range"][1])),
     )
+    settings = PPOSettings.from_dict(record["settings"])
+    inner = settings.inner_controller()
+    if inner is None:
+        return actor
+    # A gated pair: the record's inner network (checked against its hash) and the actor beyond.
+    sha = record.get("gated", {}).get("inner_sha256")
+    if sha is not None and sha != inner.sha256:
+        raise ValueError(
+            f"inner={settings.inner!r} has changed since the run (SHA-256 {inner.sha256[:12]}…, "
+            f"recorded {sha[:12]}…)"
+        )
+    from hopper.rl.gated import pair_controller
+
+    return pair_controller(inner, actor)

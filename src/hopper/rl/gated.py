@@ -1,0 +1,159 @@
+"""PPO for the outer network of a gated pair (:class:`hopper.controllers.MlpSpec` ``gate``).
+
+A fixed controller (the *inner* one, e.g. the upright-hopping ``learned``) acts while the body is
+within ``gate`` of upright, ``|wrap(phi)| <= gate``; PPO learns the network that acts beyond,
+for the drops near upside down that the inner one cannot recover, while the hopping it does
+near upright stays exactly as it was.  One network could not learn the first without losing
+the second (``docs/results/distill_recoveries/``, ``docs/results/ppo_upright_hard/``).
+
+In training, the environment applies the inner controller's action (the NumPy reference of the
+kernel's MLP) to every hopper inside the gate at the start of its control step, whatever the
+policy sampled there.  Those steps still train the value function (it learns the value of the
+pair), but their advantages are set to zero, so they move the policy not at all; the policy's
+own steps have their advantages normalised among themselves (instead of PPO's per-minibatch
+normalisation, which would give the zeroed ones a value).  The exported controller is the pair:
+the inner weights, then the trained actor's, with the same gate, so the kernel runs exactly what
+was trained.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hopper.controllers import MlpController
+from hopper.controllers.mlp import mlp_actions_numpy
+from hopper.state import PHI
+
+__all__ = [
+    "InnerController",
+    "inner_controller",
+    "mask_callback",
+    "pair_controller",
+    "wrap",
+    "wrap_env",
+]
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to ``[-pi, pi)`` (:func:`hopper.state.wrap_angle`'s formula)."""
+    return angle - 2.0 * math.pi * np.floor((angle + math.pi) / (2.0 * math.pi))
+
+
+@dataclass(frozen=True)
+class InnerController:
+    """The fixed inner network of a gated pair and where it acts."""
+
+    controller: MlpController
+    gate: float
+    source: str
+    sha256: str
+
+    def inside(self, states: np.ndarray) -> np.ndarray:
+        """(n,) bool: the states (n, 12) where the inner network acts."""
+        return np.abs(wrap(states[:, PHI])) <= self.gate
+
+    def actions(self, states: np.ndarray) -> np.ndarray:
+        """Its actions in ``[-1, 1]`` (n, 2) at ``states`` (n, 12)."""
+        return mlp_actions_numpy(states, self.controller.weights[0], self.controller.spec)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"gate": self.gate, "inner": self.source, "inner_sha256": self.sha256}
+
+
+def inner_controller(source: str, gate: float, net_arch: tuple[int, ...]) -> InnerController:
+    """The inner network ``source`` (a weight file or a shipped name) for a pair gated at ``gate``.
+
+    ``ValueError`` naming ``inner`` if it is not one MLP with the hidden sizes ``net_arch``.
+    """
+    from hopper.io import file_sha256
+    from hopper.weights import SHIPPED_WEIGHTS, load_controller, shipped_weights_path
+
+    path = shipped_weights_path(source) if source in SHIPPED_WEIGHTS else Path(source)
+    if not path.is_file():
+        raise ValueError(f"inner={source!r}: no such weight file (or shipped controller name)")
+    controller = load_controller(path)
+    if not isinstance(controller, MlpController) or controller.spec.gated:
+        raise ValueError(f"inner={source!r} is not a weight file of one MLP")
+    if controller.spec.hidden != tuple(net_arch):
+        raise ValueError(
+            f"inner={source!r} has hidden layers {list(controller.spec.hidden)}; the pair needs "
+            f"net_arch={list(net_arch)}"
+        )
+    return InnerController(controller, float(gate), source, file_sha256(path))
+
+
+def pair_controller(inner: InnerController, outer: MlpController) -> MlpController:
+    """The gated pair: ``inner`` within the gate, ``outer`` (the trained actor) beyond."""
+    if outer.spec.single() != inner.controller.spec:
+        raise ValueError(
+            f"the trained actor ({outer.spec.to_dict()}) and inner={inner.source!r} "
+            f"({inner.controller.spec.to_dict()}) differ in shape, scaling or ranges"
+        )
+    spec = dataclasses.replace(inner.controller.spec, gate=inner.gate)
+    return MlpController(np.concatenate([inner.controller.weights[0], outer.weights[0]]), spec=spec)
+
+
+def mask_callback(venv: Any) -> Any:
+    """An SB3 callback that zeroes the advantages of the steps ``venv`` gave to the inner
+    network and normalises the others (module docstring); ``venv`` is a :func:`wrap_env`."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class MaskInner(BaseCallback):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__()
+            self._masks: list[np.ndarray] = []
+
+        def _on_rollout_start(self) -> None:
+            self._masks = []
+
+        def _on_step(self) -> bool:
+            self._masks.append(venv.inner_mask.copy())
+            return True
+
+        def _on_rollout_end(self) -> None:
+            adv = self.model.rollout_buffer.advantages  # type: ignore[attr-defined]
+            inner = np.asarray(self._masks).reshape(adv.shape)
+            own = ~inner
+            if own.any():
+                adv[own] = (adv[own] - adv[own].mean()) / (adv[own].std() + 1e-8)
+            adv[inner] = 0.0
+
+    return MaskInner()
+
+
+def wrap_env(venv: Any, inner: InnerController) -> Any:
+    """``venv`` (a :func:`hopper.gym.vector.make_sb3_vec_env`) with the inner network acting
+    inside the gate; ``.inner_mask`` (n_envs,) tells which hoppers it drove in the last step."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class InnerActs(VecEnvWrapper):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__(venv)
+            self.inner_mask = np.zeros(venv.num_envs, dtype=np.bool_)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            states = venv.batch.states
+            inside = inner.inside(states)
+            a = np.array(actions, dtype=np.float64).reshape(venv.num_envs, 2)
+            if inside.any():
+                a[inside] = inner.actions(states[inside])
+            self.inner_mask = inside
+            venv.step_async(a)
+
+        def step_wait(self) -> Any:
+            return venv.step_wait()
+
+        def reset(self) -> Any:
+            return venv.reset()
+
+        @property
+        def simulated_time(self) -> float:
+            return float(venv.simulated_time)
+
+    return InnerActs()

@@ -1,0 +1,120 @@
+"""The gated pair of MLPs (MlpSpec.gate): one network near upright, another beyond."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hopper.controllers import MlpController, MlpSpec, controls
+from hopper.controllers.mlp import mlp_actions_numpy
+from hopper.initial_conditions import sample_starts
+from hopper.integrate import simulate
+from hopper.params import ModelParams
+from hopper.state import PHI
+from hopper.weights import load_controller, save_controller
+
+P = ModelParams()
+HIDDEN = (12, 6)
+
+
+def _pair(gate: float = 1.5, seed: int = 0) -> tuple[MlpController, np.ndarray, np.ndarray]:
+    one = MlpSpec(hidden=HIDDEN)
+    rng = np.random.default_rng(seed)
+    inner = rng.normal(size=one.net_params) * 0.4
+    outer = rng.normal(size=one.net_params) * 0.4
+    spec = MlpSpec(hidden=HIDDEN, gate=gate)
+    return MlpController(np.concatenate([inner, outer]), spec=spec), inner, outer
+
+
+def _states(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    X = sample_starts(n, rng, P)[2] + rng.normal(size=(n, 12)) * 0.3
+    X[:, PHI] = rng.uniform(-3 * math.pi, 3 * math.pi, n)  # both sides of the gate, many turns
+    return X
+
+
+def test_layout_and_round_trip() -> None:
+    pair, inner, outer = _pair()
+    one = MlpSpec(hidden=HIDDEN)
+    assert pair.spec.n_params == 2 * one.n_params == 2 * pair.spec.net_params
+    a, b = pair.spec.networks(pair.weights[0])
+    np.testing.assert_array_equal(a, inner)
+    np.testing.assert_array_equal(b, outer)
+    assert MlpSpec.from_dict(pair.spec.to_dict()) == pair.spec
+    assert pair.spec.single() == one
+    # One network keeps the dictionary and the packed specification it had before.
+    assert "gate" not in one.to_dict()
+    assert one.to_array().size == pair.spec.to_array().size - 2
+    assert pair.spec.architecture == "two 9-12-6-2 MLPs gated at |phi| = 1.5 rad"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"gate": -0.1}, "gate"),
+        ({"gate": math.pi}, "gate"),
+        ({"gate": float("nan")}, "gate"),
+        ({"gate": 1.0, "control_period": 0.0}, "sampled"),
+    ],
+)
+def test_bad_gates(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        MlpSpec(hidden=HIDDEN, **kwargs)
+
+
+def test_each_side_of_the_gate_is_its_own_network() -> None:
+    """Kernel and NumPy reference: inside the gate (wrapped |phi|) the inner network's controls,
+    beyond it the outer's, each equal to that network alone."""
+    pair, inner, outer = _pair()
+    X = _states(400, 1)
+    wrapped = np.abs((X[:, PHI] + math.pi) % (2 * math.pi) - math.pi)
+    near = wrapped <= pair.spec.gate
+    assert near.any() and (~near).any()
+    one = MlpSpec(hidden=HIDDEN)
+    u_in = controls(MlpController(inner, spec=one), X, P.to_array())
+    u_out = controls(MlpController(outer, spec=one), X, P.to_array())
+    u = controls(pair, X, P.to_array())
+    np.testing.assert_array_equal(u[near], u_in[near])
+    np.testing.assert_array_equal(u[~near], u_out[~near])
+    a = mlp_actions_numpy(X, pair.weights[0], pair.spec)
+    np.testing.assert_allclose(pair.forward(X), u, rtol=0, atol=1e-10)
+    assert np.abs(a[near] - mlp_actions_numpy(X[near], outer, one)).max() > 0.01
+
+
+def test_a_pair_of_equal_networks_is_that_network_bit_for_bit() -> None:
+    _, inner, _ = _pair()
+    one = MlpController(inner, spec=MlpSpec(hidden=HIDDEN))
+    twin = MlpController(np.concatenate([inner, inner]), spec=MlpSpec(hidden=HIDDEN, gate=1.0))
+    X = sample_starts(16, np.random.default_rng(2), P)[2]
+    for integrator in ("rk4", "adaptive"):
+        a = simulate(X, one, model=P, dt=5e-4, horizon=2.0, integrator=integrator)
+        b = simulate(X, twin, model=P, dt=5e-4, horizon=2.0, integrator=integrator)
+        np.testing.assert_array_equal(a.final_state, b.final_state)
+        np.testing.assert_array_equal(a.t_fall, b.t_fall)
+
+
+def test_the_switch_changes_the_closed_loop_and_threads_agree() -> None:
+    pair, inner, _ = _pair(gate=0.3)
+    X = sample_starts(24, np.random.default_rng(3), P)[2]
+    alone = simulate(X, MlpController(inner, spec=MlpSpec(hidden=HIDDEN)), model=P, dt=5e-4,
+                     horizon=1.0)  # fmt: skip
+    a = simulate(X, pair, model=P, dt=5e-4, horizon=1.0, threads=1)
+    b = simulate(X, pair, model=P, dt=5e-4, horizon=1.0, threads=2)
+    np.testing.assert_array_equal(a.final_state, b.final_state)
+    assert not np.array_equal(a.final_state, alone.final_state)
+
+
+def test_weight_file_round_trip(tmp_path: Path) -> None:
+    pair, _, _ = _pair()
+    back = load_controller(save_controller(tmp_path / "pair.npz", pair))
+    assert isinstance(back, MlpController) and back.spec == pair.spec
+    np.testing.assert_array_equal(back.weights, pair.weights)
+
+
+def test_a_single_network_vector_is_refused_by_the_pair() -> None:
+    _, inner, _ = _pair()
+    with pytest.raises(ValueError, match="two 9-12-6-2 MLPs"):
+        MlpController(inner, spec=MlpSpec(hidden=HIDDEN, gate=1.0))
