@@ -67,12 +67,17 @@ def _controllers() -> dict[str, NetworkController | MlpController]:
         u1_range=(-0.3, 0.6),
     )
     mlp_spec = MlpSpec(hidden=(16, 8, 12), u0_range=(-50.0, 80.0), control_period=0.0)
+    pair_spec = MlpSpec(hidden=(16, 8), gate=1.2)
     return {
         "learned": load_controller(shipped_weights_path("learned")),
         "paper-learned": load_controller(shipped_weights_path("paper-learned")),
         "network-9-7-2": NetworkController(rng.normal(size=net_spec.n_params), spec=net_spec),
         "mlp-9-16-8-12-2": MlpController(
             rng.normal(scale=0.8, size=mlp_spec.n_params), spec=mlp_spec
+        ),
+        # A gated pair: both sides of the gate occur among the random and recorded states.
+        "pair-9-16-8-2": MlpController(
+            rng.normal(scale=0.8, size=pair_spec.n_params), spec=pair_spec
         ),
     }
 
@@ -211,3 +216,16 @@ def test_cli_export_errors(argv, option, tmp_path, capsys):
 def test_controller_without_weights_is_refused():
     with pytest.raises(ValueError, match="no weights"):
         export.onnx_model(RaibertController())
+
+
+def test_the_gated_pair_switches_inside_the_graph():
+    c = CONTROLLERS["pair-9-16-8-2"]
+    policy = export.OnnxPolicy(export.onnx_model(c))
+    x = random_states(2000, seed=4)
+    wrapped = np.abs((x[:, 3] + math.pi) % (2 * math.pi) - math.pi)
+    near = wrapped <= c.spec.gate
+    assert 200 < near.sum() < 1800  # both sides
+    inner, outer = (MlpController(w, spec=c.spec.single()) for w in c.spec.networks(c.weights[0]))
+    got = policy(x)
+    np.testing.assert_allclose(got[near], controls(inner, x[near], PARAMS), rtol=RTOL, atol=1e-12)
+    np.testing.assert_allclose(got[~near], controls(outer, x[~near], PARAMS), rtol=RTOL, atol=1e-12)

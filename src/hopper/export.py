@@ -75,16 +75,13 @@ def _require_onnx() -> Any:
 
 def exportable(controller: Controller) -> bool:
     """True for the controllers with weights that :func:`onnx_model` can write."""
-    if isinstance(controller, MlpController):
-        # A gated pair switches between two graphs on the body angle; not written (yet).
-        return not controller.spec.gated
-    return isinstance(controller, NetworkController)
+    return isinstance(controller, NetworkController | MlpController)
 
 
 def architecture(controller: NetworkController | MlpController) -> str:
     """``"9-25-2 sigmoid network"`` or ``"9-64-64-2 tanh MLP"``."""
     if isinstance(controller, MlpController):
-        return "-".join(str(n) for n in controller.spec.layer_sizes) + " tanh MLP"
+        return controller.spec.architecture.replace("MLP", "tanh MLP")
     return f"{N_INPUTS}-{controller.spec.n_hidden}-2 sigmoid network"
 
 
@@ -111,9 +108,8 @@ def onnx_model(
     """
     if not exportable(controller):
         raise ValueError(
-            f"controller {controller.name!r} cannot be exported; allowed: a network or a single "
-            "MLP controller (network, paper-learned, learned-com or a weights file), not a gated "
-            "pair of MLPs"
+            f"controller {controller.name!r} has no weights to export; allowed: a network or "
+            "MLP controller (network, learned, paper-learned or a weights file)"
         )
     assert isinstance(controller, NetworkController | MlpController)
     if dtype not in DTYPES:
@@ -188,15 +184,39 @@ def onnx_model(
         span = node("Mul", [const("output_span", (hi - lo)[None, :]), y], "output_scaled")
         node("Add", [const("output_low", lo[None, :]), span], OUTPUT_NAME)
     else:
-        layers = controller.spec.unflatten(weights)
-        a = s
-        for k, (W, b) in enumerate(layers[:-1], start=1):
-            z = node("Gemm", [a, const(f"W{k}", W), const(f"b{k}", b)], f"hidden{k}_pre", transB=1)
-            a = node("Tanh", [z], f"hidden{k}")
-        W, b = layers[-1]
-        k = len(layers)
-        z = node("Gemm", [a, const(f"W{k}", W), const(f"b{k}", b)], "output_pre", transB=1)
-        act = node("Clip", [z, const("minus_one", -1.0), one], "action")
+
+        def mlp(flat: np.ndarray, tag: str) -> str:
+            layers = controller.spec.unflatten(flat)
+            a = s
+            for k, (W, b) in enumerate(layers[:-1], start=1):
+                W_, b_ = const(f"{tag}W{k}", W), const(f"{tag}b{k}", b)
+                a = node("Tanh", [node("Gemm", [a, W_, b_], f"{tag}hidden{k}_pre", transB=1)],
+                         f"{tag}hidden{k}")  # fmt: skip
+            W, b = layers[-1]
+            k = len(layers)
+            W_, b_ = const(f"{tag}W{k}", W), const(f"{tag}b{k}", b)
+            z = node("Gemm", [a, W_, b_], f"{tag}output_pre", transB=1)
+            return node("Clip", [z, const(f"{tag}minus_one", -1.0), one], f"{tag}action")
+
+        nets = controller.spec.networks(weights)
+        if len(nets) == 1:
+            act = mlp(nets[0], "")
+        else:
+            # The gated pair (hopper.controllers.mlp): the inner network's action while the
+            # wrapped body angle is within the gate, the outer one's beyond.
+            col = INPUT_STATE_INDEX.index(PHI)
+            phi = node(
+                "Slice",
+                [wrapped, const("phi_start", [col], np.int64),
+                 const("phi_end", [col + 1], np.int64), const("phi_axis", [1], np.int64)],
+                "phi_wrapped",
+            )  # fmt: skip
+            near = node(
+                "LessOrEqual",
+                [node("Abs", [phi], "phi_abs"), const("gate", controller.spec.gate)],
+                "inside_gate",
+            )
+            act = node("Where", [near, mlp(nets[0], "inner_"), mlp(nets[1], "outer_")], "action")
         # c + h a with c = 0.5 (lo + hi), h = 0.5 (hi - lo): mlp_control's operations.
         centre, half = centre_half(spec.u0_range, spec.u1_range)
         scaled = node("Mul", [const("output_half_width", half[None, :]), act], "output_scaled")

@@ -80,8 +80,8 @@ def run(args: argparse.Namespace) -> int:
     if not export.exportable(nc.controller):
         raise CLIError(
             "--controller", args.controller,
-            "cannot be exported; allowed: network (with --weights FILE), paper-learned, "
-            "learned-com, or a weights file of one MLP (not a gated pair)",
+            "has no weights to export; allowed: network (with --weights FILE), learned, "
+            "paper-learned",
         )  # fmt: skip
     assert isinstance(nc.controller, NetworkController | MlpController)
     meta: dict[str, Any] = {}
