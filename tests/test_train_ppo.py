@@ -188,3 +188,35 @@ def test_a_staged_run_gives_the_bits_of_two_runs_and_resumes_by_stage(tmp_path: 
     with pytest.raises(ConfigError) as exc:
         apply_overrides(data, ["stages.3.horizon=1.0"])
     assert exc.value.key == "stages.3.horizon"
+
+
+def test_a_gated_run_through_hopper_train_ships_the_pair(tmp_path: Path) -> None:
+    """ppo.gate/ppo.inner: best.npz is the pair (the inner file's weights, then the actor), the
+    report names the inner network, and selection measured the pair."""
+    from hopper.controllers import MlpController
+    from hopper.weights import shipped_weights_path
+
+    inner = str(shipped_weights_path("learned-com"))
+    out = tmp_path / "pair"
+    argv = ["train", "--config", SMOKE, "--out", str(out), "--set", "ppo.gate=2.0",
+            "--set", f"ppo.inner={inner}", "--set", "ppo.hard_starts=1.0",
+            "--set", "select.every=1.0", "--set", "select.n=4", "--set", "select.horizon=1.0",
+            "--set", "eval.n=2"]  # fmt: skip
+    assert main(argv) == 0
+    pair = load_controller(out / "best.npz")
+    assert isinstance(pair, MlpController) and pair.spec.gate == 2.0
+    first, _ = pair.spec.networks(pair.weights[0])
+    assert first.tobytes() == load_controller(inner).weights[0].tobytes()
+    assert f"`{inner}`" in (out / "report.md").read_text()
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["config"]["ppo"]["gate"] == 2.0 and cfg["config"]["ppo"]["inner"] == inner
+    bad = ["train", "--config", SMOKE, "--out", str(tmp_path / "bad"), "--set", "ppo.gate=2.0"]
+    assert main(bad) == 2
+
+
+def test_the_recovery_configuration_is_valid() -> None:
+    from hopper.config import read_toml
+
+    cfg = ppo_config_from_dict(read_toml(Path(SMOKE).with_name("ppo_recovery.toml")))
+    inner = cfg.ppo.inner_controller()
+    assert inner is not None and inner.gate == 2.0 and cfg.ppo.reset_noise

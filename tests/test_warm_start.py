@@ -66,6 +66,11 @@ def test_copy_actor_round_trips_a_weight_file() -> None:
     np.testing.assert_allclose(back.weights, shipped.weights, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="not an MLP"):
         copy_actor(model.policy, load_controller(shipped_weights_path("paper-learned")))  # type: ignore[attr-defined]
+    from hopper.controllers import MlpController, MlpSpec
+
+    pair = MlpController(np.concatenate([shipped.weights[0]] * 2), spec=MlpSpec(gate=2.0))
+    with pytest.raises(ValueError, match="gated pair"):
+        copy_actor(model.policy, pair)  # type: ignore[attr-defined]
 
 
 def test_behaviour_cloning_fits_raiberts_actions() -> None:

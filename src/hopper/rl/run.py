@@ -644,6 +644,14 @@ def _markdown(r: dict[str, Any]) -> str:
             if tr.get("stages")
             else []
         ),
+        *(
+            [
+                f"- a gated pair: `{g['inner']}` (SHA-256 {g['inner_sha256'][:12]}…) acts while "
+                f"|wrap(φ)| ≤ {g['gate']:g} rad, the trained network beyond (hopper.rl.gated)."
+            ]
+            if (g := (tr.get("stages") or [tr])[-1].get("gated"))
+            else []
+        ),
         f"- episode end: {tr['env']['terminate_on']}; upright bonus "
         f"{tr['env']['upright_bonus']:g} per second.",
         "",

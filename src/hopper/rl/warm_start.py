@@ -86,6 +86,11 @@ def copy_actor(policy: Any, controller: MlpController) -> None:
         raise ValueError(
             f"{controller.name!r} is not an MLP controller; its actor cannot be copied"
         )
+    if controller.spec.gated:
+        raise ValueError(
+            f"{controller.name!r} is a gated pair of MLPs ({controller.spec.architecture}); one "
+            "actor cannot hold both: start from a file of one network or from a policy .zip"
+        )
     layers = controller.spec.unflatten(controller.weights[0])
     linears = _actor_linears(policy)
     shapes = [tuple(W.shape) for W, _ in layers]
