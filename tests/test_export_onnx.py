@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -78,6 +79,9 @@ def _controllers() -> dict[str, NetworkController | MlpController]:
         # A gated pair: both sides of the gate occur among the random and recorded states.
         "pair-9-16-8-2": MlpController(
             rng.normal(scale=0.8, size=pair_spec.n_params), spec=pair_spec
+        ),
+        "mirrored-pair-9-16-8-2": MlpController(
+            rng.normal(scale=0.8, size=pair_spec.n_params), spec=replace(pair_spec, mirror=True)
         ),
     }
 
@@ -154,7 +158,8 @@ def test_model_interface_and_sidecar(tmp_path):
     assert d["output"]["ranges"] == [[-300.0, 300.0], [-0.5, 0.5]]
     assert d["control_period"] == 0.01
     assert d["training_provenance"]["training"] == {"algorithm": "PPO"}
-    assert d["onnx_sha256"] and d["architecture"] == "9-64-64-2 tanh MLP"
+    assert d["onnx_sha256"] and d["architecture"] == export.architecture(c)
+    assert d["architecture"].startswith("two 9-64-64-2 tanh MLPs gated at |phi| = 2 rad")
     assert export.sidecar(CONTROLLERS["paper-learned"])["control_period"] == 0.0
 
 

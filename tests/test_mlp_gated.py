@@ -47,7 +47,7 @@ def test_layout_and_round_trip() -> None:
     assert pair.spec.single() == one
     # One network keeps the dictionary and the packed specification it had before.
     assert "gate" not in one.to_dict()
-    assert one.to_array().size == pair.spec.to_array().size - 2
+    assert one.to_array().size == pair.spec.to_array().size - 3
     assert pair.spec.architecture == "two 9-12-6-2 MLPs gated at |phi| = 1.5 rad"
 
 
@@ -118,3 +118,52 @@ def test_a_single_network_vector_is_refused_by_the_pair() -> None:
     _, inner, _ = _pair()
     with pytest.raises(ValueError, match="two 9-12-6-2 MLPs"):
         MlpController(inner, spec=MlpSpec(hidden=HIDDEN, gate=1.0))
+
+
+def _mirrored(gate: float = 1.5) -> MlpController:
+    pair, _, _ = _pair(gate)
+    return MlpController(pair.weights, spec=MlpSpec(hidden=HIDDEN, gate=gate, mirror=True))
+
+
+def test_the_mirrored_outer_network_gives_reflected_controls() -> None:
+    """Beyond the gate on the negative side, the controls are the reflection of those at the
+    reflected state: (-u0, u1), bit for bit; the kernel equals the NumPy reference."""
+    from hopper.state import MIRROR_SIGNS
+
+    c = _mirrored()
+    rng = np.random.default_rng(4)
+    X = _states(300, 5)
+    X[:, PHI] = rng.uniform(c.spec.gate + 1e-6, math.pi - 1e-6, 300)  # positive side, one turn
+    u = controls(c, X, P.to_array())
+    um = controls(c, X * MIRROR_SIGNS, P.to_array())
+    np.testing.assert_array_equal(um[:, 0], -u[:, 0])
+    np.testing.assert_array_equal(um[:, 1], u[:, 1])
+    both = np.concatenate([X, X * MIRROR_SIGNS, _states(300, 6)])
+    np.testing.assert_allclose(c.forward(both), controls(c, both, P.to_array()), atol=1e-10)
+    # Not the unmirrored pair: the reflection really acts on the negative side.
+    plain, _, _ = _pair()
+    assert np.abs(controls(plain, X * MIRROR_SIGNS, P.to_array()) - um).max() > 1.0
+
+
+def test_a_mirrored_pair_flies_the_mirror_image_of_a_drop() -> None:
+    """The plant is symmetric under x -> -x (model.md §2), and so is a mirrored pair outside the
+    gate: a drop beyond the gate and its reflection give reflected trajectories."""
+    from hopper.initial_conditions import drop_states
+    from hopper.state import MIRROR_SIGNS
+
+    c = _mirrored(gate=1.0)
+    X = drop_states(np.array([2.2, 2.8, 3.0]), np.array([0.4, -0.7, 1.1]))
+    a = simulate(X, c, model=P, dt=5e-4, horizon=0.5, record_every=10)
+    b = simulate(X * MIRROR_SIGNS, c, model=P, dt=5e-4, horizon=0.5, record_every=10)
+    assert np.abs(a.trajectory[:, -1, PHI]).min() > 1.0  # still beyond the gate: outer only
+    np.testing.assert_allclose(b.trajectory, a.trajectory * MIRROR_SIGNS, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"mirror": True}, "gated pair"), ({"gate": 1.0, "mirror": True, "u0_range": (-200.0, 300.0)},
+                                        "symmetric")],
+)  # fmt: skip
+def test_bad_mirrors(kwargs: dict, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        MlpSpec(hidden=HIDDEN, **kwargs)

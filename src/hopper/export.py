@@ -46,7 +46,7 @@ from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX, N_INPUTS
 from hopper.controllers.ranges import bounds, centre_half
 from hopper.io import atomic_path, provenance, write_json
 from hopper.params import ModelParams
-from hopper.state import PHI, STATE_NAMES, STATE_UNITS, THETA
+from hopper.state import MIRROR_SIGNS, PHI, STATE_NAMES, STATE_UNITS, THETA
 
 ParamsLike = ModelParams | None  # the plant (None: the tedrake preset)
 
@@ -185,9 +185,9 @@ def onnx_model(
         node("Add", [const("output_low", lo[None, :]), span], OUTPUT_NAME)
     else:
 
-        def mlp(flat: np.ndarray, tag: str) -> str:
+        def mlp(flat: np.ndarray, tag: str, inputs: str | None = None) -> str:
             layers = controller.spec.unflatten(flat)
-            a = s
+            a = s if inputs is None else inputs
             for k, (W, b) in enumerate(layers[:-1], start=1):
                 W_, b_ = const(f"{tag}W{k}", W), const(f"{tag}b{k}", b)
                 a = node("Tanh", [node("Gemm", [a, W_, b_], f"{tag}hidden{k}_pre", transB=1)],
@@ -216,7 +216,23 @@ def onnx_model(
                 [node("Abs", [phi], "phi_abs"), const("gate", controller.spec.gate)],
                 "inside_gate",
             )
-            act = node("Where", [near, mlp(nets[0], "inner_"), mlp(nets[1], "outer_")], "action")
+            outer = mlp(nets[1], "outer_")
+            if controller.spec.mirror:
+                # The outer network on the reflected inputs, its hip torque reflected back,
+                # where the body leans to negative angles (hopper.controllers.mlp, "Mirror").
+                signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)][None, :]
+                reflected_in = node(
+                    "Div",
+                    [node("Sub", [node("Mul", [x9w, const("mirror_signs", signs)],
+                                       "inputs_reflected"), "input_shift"], "reflected_centred"),
+                     "input_scale"],
+                    "reflected_scaled",
+                )  # fmt: skip
+                mirrored = mlp(nets[1], "mirrored_", reflected_in)
+                back = node("Mul", [mirrored, const("torque_sign", [[-1.0, 1.0]])], "mirrored_back")
+                negative = node("Less", [phi, const("zero", 0.0)], "phi_negative")
+                outer = node("Where", [negative, back, outer], "outer_chosen")
+            act = node("Where", [near, mlp(nets[0], "inner_"), outer], "action")
         # c + h a with c = 0.5 (lo + hi), h = 0.5 (hi - lo): mlp_control's operations.
         centre, half = centre_half(spec.u0_range, spec.u1_range)
         scaled = node("Mul", [const("output_half_width", half[None, :]), act], "output_scaled")

@@ -53,6 +53,10 @@ STATE_NAMES = (
     "x_td",
 )
 STATE_UNITS = ("m", "m", "rad", "rad", "m", "m/s", "m/s", "rad/s", "rad/s", "m/s", "m", "m")
+#: Signs of the state's entries under the reflection x -> -x (model.md §2): horizontal
+#: positions and velocities, angles and angular rates change sign; heights, the leg and the
+#: actuator do not.  The plant, the drop distribution and the success criteria are invariant.
+MIRROR_SIGNS = np.array([-1.0, 1.0, -1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
 
 TWO_PI = 2.0 * math.pi
 

@@ -157,13 +157,16 @@ def save_controller(
 #: Controllers shipped with the package, by command-line name: weight files under
 #: ``hopper/data`` (each with its ``.json`` sidecar holding the training configuration and
 #: scores).  ``learned`` is the best controller found under the ``upright`` criterion
-#: (metric.md §2; see ``docs/results/``); ``learned-com`` is the PPO policy that was shipped as
-#: ``learned`` before the criteria existed: it keeps the COM up from most drops by spinning its
-#: body around the hip, and almost never ends upright (``docs/results/ppo_h20_seed0/``);
-#: ``paper-learned`` is the 9-25-2 network of the paper's recipe (``configs/paper.toml``, seed
-#: 0, ``docs/results/paper_seed0/``); ``robust`` is ``learned`` trained further over random
-#: plants, terrain and pushes (``configs/ppo_robust.toml``, ``docs/results/robust/``), the
-#: controller that holds up best across the robustness suite (``docs/results/robustness_suite/``).
+#: (metric.md §2): a gated pair of MLPs (``configs/ppo_recovery.toml``,
+#: ``docs/results/ppo_recovery/``) whose inner network, acting within 2 rad of upright, is the
+#: upright-hopping policy shipped as ``learned`` before it (``docs/results/ppo_upright_20s/``);
+#: ``learned-com`` is the PPO policy that was shipped as ``learned`` before the criteria
+#: existed: it keeps the COM up from most drops by spinning its body around the hip, and almost
+#: never ends upright (``docs/results/ppo_h20_seed0/``); ``paper-learned`` is the 9-25-2
+#: network of the paper's recipe (``configs/paper.toml``, seed 0, ``docs/results/paper_seed0/``);
+#: ``robust`` is that inner network trained further over random plants, terrain and pushes
+#: (``configs/ppo_robust.toml``, ``docs/results/robust/``), the controller that holds up best
+#: across the robustness suite (``docs/results/robustness_suite/``).
 SHIPPED_WEIGHTS: dict[str, str] = {
     "learned": "learned.npz",
     "learned-com": "learned_com.npz",

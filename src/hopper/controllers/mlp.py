@@ -28,7 +28,16 @@ network could not hold apart (``docs/results/distill_recoveries/``): the outer n
 trained for the drops near upside down while the inner one keeps hopping exactly as before.
 The test is made on the sampled state, so it switches only at the sample instants of the hold
 (a gated controller must be sampled, ``control_period > 0``); the packed specification then
-ends with ``gate`` and the parameter count of one network.
+ends with ``gate``, the parameter count of one network and ``mirror``.
+
+**Mirror.** The plant, the drop distribution and the success criteria are symmetric under the
+reflection ``x -> -x`` (model.md §2: x_ft, theta, phi, their rates and x_td change sign; the hip
+torque does too, the leg actuator does not).  With ``mirror``, the outer network acts on the
+reflected state when the body leans to negative angles, ``wrap(phi) < -gate``, and its hip
+torque is reflected back: one network recovers the drops on both sides, the way it learned on
+one (a trained network need not be symmetric: the first recovery network saved 30.9% of the
+frozen drops with phi > 2 rad and 3.6% of those with phi < -2 rad).  The inner network is never
+mirrored: it hops through phi = 0, where a switch would be a discontinuity.
 """
 
 from __future__ import annotations
@@ -43,7 +52,7 @@ import numpy as np
 from hopper._jit import njit
 from hopper.controllers.network import N_INPUTS, N_NETSPEC, N_OUTPUTS, NS_HI, NS_LO, NetworkSpec
 from hopper.controllers.ranges import action_to_control, actions_to_controls
-from hopper.state import PHI, THETA, wrap_angle
+from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle
 
 #: Index in the packed specification of the number of hidden layers (then the sizes).
 NS_MLP_LAYERS = N_NETSPEC
@@ -84,6 +93,11 @@ class MlpSpec:
             "second beyond (module docstring)",
         },
     )
+    mirror: bool = field(
+        default=False,
+        metadata={"doc": "gated pair: the outer network acts on the reflected state where "
+                  "wrap(phi) < -gate (module docstring)"},
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         hidden = tuple(self.hidden)
@@ -108,6 +122,15 @@ class MlpSpec:
                 f"gate={self.gate!r} needs a sampled controller (control_period > 0); the switch "
                 "is made at the sample instants"
             )
+        if not isinstance(self.mirror, bool):
+            raise ValueError(f"mirror={self.mirror!r} must be true or false")
+        if self.mirror and not self.gated:
+            raise ValueError("mirror=True needs a gated pair (gate > 0)")
+        if self.mirror and self.u0_range[0] != -self.u0_range[1]:
+            raise ValueError(
+                f"mirror=True needs a hip-torque range symmetric about 0; u0_range="
+                f"{tuple(self.u0_range)!r}"
+            )
         # The scalings and ranges are validated by the network's own specification.
         self.network_spec()
 
@@ -129,7 +152,11 @@ class MlpSpec:
     def architecture(self) -> str:
         """``"9-64-64-2 MLP"``, or ``"two 9-64-64-2 MLPs gated at |phi| = 2 rad"``."""
         one = "-".join(str(n) for n in self.layer_sizes)
-        return f"two {one} MLPs gated at |phi| = {self.gate:g} rad" if self.gated else f"{one} MLP"
+        if not self.gated:
+            return f"{one} MLP"
+        return f"two {one} MLPs gated at |phi| = {self.gate:g} rad" + (
+            ", the outer one mirrored" if self.mirror else ""
+        )
 
     @property
     def gated(self) -> bool:
@@ -157,14 +184,14 @@ class MlpSpec:
 
     def single(self) -> MlpSpec:
         """The specification of one network of the pair (itself when not gated)."""
-        return dataclasses.replace(self, gate=0.0)
+        return dataclasses.replace(self, gate=0.0, mirror=False)
 
     def to_array(self) -> np.ndarray:
         """The packed ``(22 + 1 + L,)`` specification read by the kernel (gated: ``+ 2``)."""
         head = self.network_spec().to_array()
         parts = [head, np.array([float(len(self.hidden))]), np.asarray(self.hidden, float)]
         if self.gated:
-            parts.append(np.array([self.gate, float(self.net_params)]))
+            parts.append(np.array([self.gate, float(self.net_params), float(self.mirror)]))
         return np.concatenate(parts)
 
     def to_dict(self) -> dict[str, Any]:
@@ -176,6 +203,8 @@ class MlpSpec:
             # One network: the dictionary (weight files, configurations, cache keys) of before
             # the gated pair existed.
             del d["gate"]
+        if not self.mirror:
+            del d["mirror"]
         d["kind"] = "mlp"
         return d
 
@@ -240,8 +269,13 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
         return out[0]
     phi = x[..., PHI]
     # hopper.state.wrap_angle's formula, elementwise.
-    inner = np.abs(phi - 2.0 * math.pi * np.floor((phi + math.pi) / (2.0 * math.pi))) <= spec.gate
-    return np.where(inner[..., None], out[0], out[1])
+    wrapped = phi - 2.0 * math.pi * np.floor((phi + math.pi) / (2.0 * math.pi))
+    outer = out[1]
+    if spec.mirror:
+        reflected = _forward(spec.network_spec().scale_inputs(x * MIRROR_SIGNS),
+                             spec.unflatten(nets[1])) * np.array([-1.0, 1.0])  # fmt: skip
+        outer = np.where((wrapped < 0.0)[..., None], reflected, outer)
+    return np.where((np.abs(wrapped) <= spec.gate)[..., None], out[0], outer)
 
 
 def _forward(a: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
@@ -297,21 +331,29 @@ def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float
 
 
 @njit(cache=True)
-def mlp_gated_weights(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> np.ndarray:
-    """The weights acting at state ``x``: ``w`` itself, or one network of a gated pair."""
+def mlp_gated_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
+    """Actions of one state: the network's, or those of the acting network of a gated pair
+    (the outer one on the reflected state, its hip torque reflected, where mirrored)."""
     tail = NS_MLP_LAYERS + 1 + int(netspec[NS_MLP_LAYERS])
     if netspec.shape[0] <= tail:
-        return w
+        return mlp_action(x, w, netspec)
     n = int(netspec[tail + 1])
-    if abs(wrap_angle(x[PHI])) <= netspec[tail]:
-        return w[:n]
-    return w[n : 2 * n]
+    phi = wrap_angle(x[PHI])
+    if abs(phi) <= netspec[tail]:
+        return mlp_action(x, w[:n], netspec)
+    if netspec[tail + 2] != 0.0 and phi < 0.0:
+        xm = np.empty(x.shape[0])
+        for j in range(x.shape[0]):
+            xm[j] = MIRROR_SIGNS[j] * x[j]
+        a0, a1 = mlp_action(xm, w[n : 2 * n], netspec)
+        return -a0, a1
+    return mlp_action(x, w[n : 2 * n], netspec)
 
 
 @njit(cache=True)
 def mlp_control(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
     """Controls ``(u0 [N m], u1 [m/s])`` of one state: ``c + h * a`` per actuator."""
-    a0, a1 = mlp_action(x, mlp_gated_weights(x, w, netspec), netspec)
+    a0, a1 = mlp_gated_action(x, w, netspec)
     # The map of hopper.controllers.ranges, which HopperEnvConfig's actions share, so a policy
     # run here and in the environment sees bit-identical controls.
     return (

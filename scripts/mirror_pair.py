@@ -1,0 +1,53 @@
+"""Write a gated pair's weight file with its outer network mirrored (MlpSpec.mirror).
+
+The shipped ``learned`` is ``docs/results/ppo_recovery/best.npz`` (``hopper train --config
+configs/ppo_recovery.toml``) written this way::
+
+    .venv/bin/python scripts/mirror_pair.py docs/results/ppo_recovery/best.npz \\
+        docs/results/ppo_recovery/learned.npz
+
+The weights are unchanged; only the specification gains ``mirror = true``: beyond the gate on
+the negative side (``wrap(phi) < -gate``) the outer network acts on the reflected state and its
+hip torque is reflected back (``hopper.controllers.mlp``, "Mirror").  The sidecar keeps the
+training record and selection of the source and says where the file came from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from hopper.controllers import MlpSpec
+from hopper.io import file_sha256
+from hopper.weights import load_any_weights, save_weights
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("source", help="weight file of a gated pair (written by hopper train)")
+    p.add_argument("out", help="the mirrored pair's weight file (.npz; a .json sidecar beside)")
+    args = p.parse_args(argv)
+    try:
+        w, spec, meta = load_any_weights(args.source)
+    except (OSError, ValueError) as exc:
+        print(f"mirror_pair: source {args.source}: {exc}", file=sys.stderr)
+        return 2
+    if not isinstance(spec, MlpSpec) or not spec.gated:
+        print(f"mirror_pair: source {args.source}: not a gated pair of MLPs", file=sys.stderr)
+        return 2
+    extra = {k: v for k, v in meta.items() if k not in ("format", "network", "model", "provenance")}
+    extra["mirror"] = {
+        "from": f"{args.source} (the same weights; SHA-256 {file_sha256(args.source)})",
+        "what": "the outer network acts on the reflected state where wrap(phi) < -gate "
+        "(hopper.controllers.mlp, 'Mirror')",
+    }
+    path = save_weights(
+        args.out, w, dataclasses.replace(spec, mirror=True), model=meta.get("model"), extra=extra
+    )
+    print(f"wrote {path} and its .json sidecar")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
