@@ -116,3 +116,49 @@ def test_inside_the_gate_the_environment_applies_the_inner_network() -> None:
         np.testing.assert_array_equal(a.batch.states, b.batch.states)
         seen |= inside
     assert seen.any() and not gated.inner_mask.all()
+
+
+def test_a_mirrored_pair_trains_on_reflected_observations() -> None:
+    """ppo.mirror: where the observed body angle is below -gate the policy sees the reflected
+    observation and its hip torque is reflected back, as the mirrored pair acts in the kernel."""
+    from hopper.controllers import NetworkSpec
+    from hopper.gym import HopperEnvConfig
+    from hopper.gym.env import observe
+    from hopper.gym.vector import make_sb3_vec_env, scale_observations
+    from hopper.rl.gated import wrap, wrap_env
+    from hopper.state import MIRROR_SIGNS, PHI
+
+    spec = NetworkSpec()
+    cfg = HopperEnvConfig(control_dt=0.01, sim_dt=5e-4, horizon=2.0, hard_starts=1.0,
+                          hard_start_angle=1.6)  # fmt: skip
+    inner = inner_controller(INNER, 1.5, (64, 64), mirror=True)
+    a = make_sb3_vec_env(16, config=cfg, scale_inputs=spec)
+    b = make_sb3_vec_env(16, config=cfg, scale_inputs=spec)
+    gated = wrap_env(a, inner, spec)
+    a.seed(3)
+    b.seed(3)
+    obs = gated.reset()
+    b.reset()
+    rng = np.random.default_rng(2)
+    seen = 0
+    for _ in range(20):
+        phi = wrap(a.batch.states[:, PHI])
+        negative = phi < -inner.gate
+        seen += int(negative.sum())
+        expect = scale_observations(observe(a.batch.states * MIRROR_SIGNS), spec)
+        np.testing.assert_allclose(obs[negative], expect[negative], rtol=1e-5, atol=1e-5)
+        act = rng.uniform(-1, 1, size=(16, 2))
+        ref = act.copy()
+        ref[negative, 0] *= -1.0
+        inside = inner.inside(b.batch.states)
+        ref[inside] = inner.actions(b.batch.states[inside])
+        gated.step_async(act)
+        obs, _, _, _ = gated.step_wait()
+        b.step_async(ref)
+        b.step_wait()
+        np.testing.assert_array_equal(a.batch.states, b.batch.states)
+    assert seen > 0
+    with pytest.raises(ValueError, match="mirror"):
+        PPOSettings(mirror=True)
+    with pytest.raises(ValueError, match="scaling"):
+        wrap_env(a, inner)

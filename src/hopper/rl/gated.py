@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from hopper.controllers import MlpController
+from hopper.controllers import MlpController, NetworkSpec
 from hopper.controllers.mlp import mlp_actions_numpy
-from hopper.state import PHI
+from hopper.controllers.network import INPUT_STATE_INDEX
+from hopper.state import MIRROR_SIGNS, PHI
 
 __all__ = [
     "InnerController",
@@ -53,6 +54,7 @@ class InnerController:
     gate: float
     source: str
     sha256: str
+    mirror: bool = False
 
     def inside(self, states: np.ndarray) -> np.ndarray:
         """(n,) bool: the states (n, 12) where the inner network acts."""
@@ -63,11 +65,15 @@ class InnerController:
         return mlp_actions_numpy(states, self.controller.weights[0], self.controller.spec)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"gate": self.gate, "inner": self.source, "inner_sha256": self.sha256}
+        d = {"gate": self.gate, "inner": self.source, "inner_sha256": self.sha256}
+        return {**d, "mirror": True} if self.mirror else d
 
 
-def inner_controller(source: str, gate: float, net_arch: tuple[int, ...]) -> InnerController:
-    """The inner network ``source`` (a weight file or a shipped name) for a pair gated at ``gate``.
+def inner_controller(
+    source: str, gate: float, net_arch: tuple[int, ...], mirror: bool = False
+) -> InnerController:
+    """The inner network ``source`` (a weight file or a shipped name) for a pair gated at ``gate``
+    (with ``mirror``, the outer network is mirrored: :class:`hopper.controllers.MlpSpec`).
 
     ``ValueError`` naming ``inner`` if it is not one MLP with the hidden sizes ``net_arch``.
     """
@@ -85,7 +91,7 @@ def inner_controller(source: str, gate: float, net_arch: tuple[int, ...]) -> Inn
             f"inner={source!r} has hidden layers {list(controller.spec.hidden)}; the pair needs "
             f"net_arch={list(net_arch)}"
         )
-    return InnerController(controller, float(gate), source, file_sha256(path))
+    return InnerController(controller, float(gate), source, file_sha256(path), bool(mirror))
 
 
 def pair_controller(inner: InnerController, outer: MlpController) -> MlpController:
@@ -95,7 +101,7 @@ def pair_controller(inner: InnerController, outer: MlpController) -> MlpControll
             f"the trained actor ({outer.spec.to_dict()}) and inner={inner.source!r} "
             f"({inner.controller.spec.to_dict()}) differ in shape, scaling or ranges"
         )
-    spec = dataclasses.replace(inner.controller.spec, gate=inner.gate)
+    spec = dataclasses.replace(inner.controller.spec, gate=inner.gate, mirror=inner.mirror)
     return MlpController(np.concatenate([inner.controller.weights[0], outer.weights[0]]), spec=spec)
 
 
@@ -127,30 +133,65 @@ def mask_callback(venv: Any) -> Any:
     return MaskInner()
 
 
-def wrap_env(venv: Any, inner: InnerController) -> Any:
+def wrap_env(venv: Any, inner: InnerController, scale: NetworkSpec | None = None) -> Any:
     """``venv`` (a :func:`hopper.gym.vector.make_sb3_vec_env`) with the inner network acting
-    inside the gate; ``.inner_mask`` (n_envs,) tells which hoppers it drove in the last step."""
+    inside the gate; ``.inner_mask`` (n_envs,) tells which hoppers it drove in the last step.
+
+    With ``inner.mirror`` the policy sees the reflected observation of every hopper whose
+    observed body angle is below ``-gate`` (and of such a terminal observation), and its hip
+    torque is reflected back before it is applied, exactly as the mirrored pair acts in the
+    kernel; ``scale`` is the observations' scaling (``venv``'s ``scale_inputs``).
+    """
     from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    if inner.mirror and scale is None:
+        raise ValueError("a mirrored pair needs the observations' scaling (scale=)")
+    shift = np.asarray(scale.input_shift) if scale is not None else np.zeros(9)
+    width = np.asarray(scale.input_scale) if scale is not None else np.ones(9)
+    signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)]
+    phi_col = INPUT_STATE_INDEX.index(PHI)
+
+    def negative(obs: np.ndarray) -> np.ndarray:
+        return obs[..., phi_col] * width[phi_col] + shift[phi_col] < -inner.gate
+
+    def reflect(obs: np.ndarray) -> np.ndarray:
+        return ((signs * (obs * width + shift) - shift) / width).astype(obs.dtype)
 
     class InnerActs(VecEnvWrapper):  # type: ignore[misc]
         def __init__(self) -> None:
             super().__init__(venv)
             self.inner_mask = np.zeros(venv.num_envs, dtype=np.bool_)
+            self._reflected = np.zeros(venv.num_envs, dtype=np.bool_)
+
+        def _seen(self, obs: np.ndarray) -> np.ndarray:
+            if not inner.mirror:
+                return obs
+            self._reflected = negative(obs)
+            out = obs.copy()
+            out[self._reflected] = reflect(obs[self._reflected])
+            return out
 
         def step_async(self, actions: np.ndarray) -> None:
             states = venv.batch.states
             inside = inner.inside(states)
             a = np.array(actions, dtype=np.float64).reshape(venv.num_envs, 2)
+            a[self._reflected & ~inside, 0] *= -1.0
             if inside.any():
                 a[inside] = inner.actions(states[inside])
             self.inner_mask = inside
             venv.step_async(a)
 
         def step_wait(self) -> Any:
-            return venv.step_wait()
+            obs, rewards, dones, infos = venv.step_wait()
+            if inner.mirror:
+                for info in infos:
+                    final = info.get("terminal_observation")
+                    if final is not None and negative(final):
+                        info["terminal_observation"] = reflect(final)
+            return self._seen(obs), rewards, dones, infos
 
         def reset(self) -> Any:
-            return venv.reset()
+            return self._seen(venv.reset())
 
         @property
         def simulated_time(self) -> float:

@@ -177,6 +177,11 @@ class PPOSettings:
         metadata={"doc": "the fixed inner network of the gated pair: a weight file of one MLP "
                   "(or a shipped name) with the hidden sizes net_arch"},
     )  # fmt: skip
+    mirror: bool = field(
+        default=False,
+        metadata={"doc": "gated pair: the outer network is mirrored (MlpSpec.mirror); in "
+                  "training it sees the reflected observation where phi < -gate"},
+    )  # fmt: skip
     reset_noise: bool = field(
         default=False,
         metadata={"doc": "after a policy .zip warm start, set the action noise to log_std_init "
@@ -252,6 +257,10 @@ class PPOSettings:
             raise ValueError(f"inner={self.inner!r} must be a weight file or a shipped name")
         if not isinstance(self.reset_noise, bool):
             raise ValueError(f"reset_noise={self.reset_noise!r} must be true or false")
+        if not isinstance(self.mirror, bool):
+            raise ValueError(f"mirror={self.mirror!r} must be true or false")
+        if self.mirror and self.gate == 0.0:
+            raise ValueError("mirror=true needs a gated pair (gate > 0 and inner)")
         if (self.gate > 0.0) != bool(self.inner):
             raise ValueError(
                 f"gate={self.gate!r} and inner={self.inner!r}: a gated pair needs both, a whole "
@@ -264,7 +273,7 @@ class PPOSettings:
             return None
         from hopper.rl.gated import inner_controller
 
-        return inner_controller(self.inner, self.gate, self.net_arch)
+        return inner_controller(self.inner, self.gate, self.net_arch, self.mirror)
 
     @classmethod
     def smoke(cls, **changes: Any) -> PPOSettings:
@@ -308,7 +317,7 @@ class PPOSettings:
         d["plant"] = dict(self.plant)
         # Settings added later are left out at their defaults, so the records (and every hash
         # of them) of the runs before they existed stay as they were.
-        for name in ("gate", "inner", "reset_noise"):
+        for name in ("gate", "inner", "mirror", "reset_noise"):
             if d[name] == _DEFAULTS[name]:
                 del d[name]
         return d
@@ -440,7 +449,7 @@ def train_ppo(
     if inner is not None:
         from hopper.rl.gated import mask_callback, wrap_env
 
-        acting = wrap_env(venv, inner)
+        acting = wrap_env(venv, inner, spec)
         monitored = VecMonitor(acting)
     else:
         monitored = VecMonitor(venv)
