@@ -39,7 +39,9 @@ from test_bad_input import _fails
 
 P = ModelParams()
 DT = 5e-4
-LEARNED = controller_by_name("learned", None)
+# One held network (not the gated pair shipped as learned): at the adaptive kernel's accuracy a
+# switch between two networks can turn a rounding difference into another control.
+LEARNED = controller_by_name("robust", None)
 PERIOD = LEARNED.control_period  # 0.01 s
 X = np.ascontiguousarray(frozen_starts().first(6).states)
 NOISE = SensorNoise(scale=1.0, seed=11)
