@@ -255,10 +255,9 @@ class PPOSettings:
             raise ValueError(f"gate={self.gate!r} must lie in [0, pi) rad (0: no gated pair)")
         if not isinstance(self.inner, str):
             raise ValueError(f"inner={self.inner!r} must be a weight file or a shipped name")
-        if not isinstance(self.reset_noise, bool):
-            raise ValueError(f"reset_noise={self.reset_noise!r} must be true or false")
-        if not isinstance(self.mirror, bool):
-            raise ValueError(f"mirror={self.mirror!r} must be true or false")
+        for name in ("reset_noise", "mirror"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be true or false")
         if self.mirror and self.gate == 0.0:
             raise ValueError("mirror=true needs a gated pair (gate > 0 and inner)")
         if (self.gate > 0.0) != bool(self.inner):
