@@ -125,8 +125,9 @@ def test_a_mirrored_pair_trains_on_reflected_observations() -> None:
     from hopper.gym import HopperEnvConfig
     from hopper.gym.env import observe
     from hopper.gym.vector import make_sb3_vec_env, scale_observations
-    from hopper.rl.gated import wrap, wrap_env
+    from hopper.rl.gated import wrap_env
     from hopper.state import MIRROR_SIGNS, PHI
+    from hopper.state import wrap_angles as wrap
 
     spec = NetworkSpec()
     cfg = HopperEnvConfig(control_dt=0.01, sim_dt=5e-4, horizon=2.0, hard_starts=1.0,

@@ -67,6 +67,11 @@ def wrap_angle(angle: float) -> float:
     return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
 
 
+def wrap_angles(angles: np.ndarray) -> np.ndarray:
+    """:func:`wrap_angle` elementwise, the same operations (a new array)."""
+    return angles - TWO_PI * np.floor((angles + math.pi) / TWO_PI)
+
+
 @njit(cache=True)
 def com_position(x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     """Whole-robot COM ``(x_com, y_com)`` [m] of one state ``x`` (12,), ``p`` packed params."""

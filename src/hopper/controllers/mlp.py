@@ -52,7 +52,7 @@ import numpy as np
 from hopper._jit import njit
 from hopper.controllers.network import N_INPUTS, N_NETSPEC, N_OUTPUTS, NS_HI, NS_LO, NetworkSpec
 from hopper.controllers.ranges import action_to_control, actions_to_controls
-from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle
+from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
 
 #: Index in the packed specification of the number of hidden layers (then the sizes).
 NS_MLP_LAYERS = N_NETSPEC
@@ -267,9 +267,7 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
     out = [_forward(scaled, spec.unflatten(w)) for w in nets]
     if not spec.gated:
         return out[0]
-    phi = x[..., PHI]
-    # hopper.state.wrap_angle's formula, elementwise.
-    wrapped = phi - 2.0 * math.pi * np.floor((phi + math.pi) / (2.0 * math.pi))
+    wrapped = wrap_angles(x[..., PHI])
     outer = out[1]
     if spec.mirror:
         reflected = _forward(spec.network_spec().scale_inputs(x * MIRROR_SIGNS),

@@ -27,7 +27,7 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.controllers.ranges import bounds, unit_to_control, unit_to_controls
-from hopper.state import PHI, THETA, wrap_angle
+from hopper.state import PHI, THETA, wrap_angle, wrap_angles
 
 N_INPUTS = 9
 N_OUTPUTS = 2
@@ -145,7 +145,7 @@ class NetworkSpec:
         """Scaled network inputs of a batch of states: (..., 12) -> (..., 9)."""
         s = np.asarray(states, dtype=np.float64)[..., list(INPUT_STATE_INDEX)].copy()
         for k in (1, 2):  # theta, phi
-            s[..., k] = s[..., k] - 2 * np.pi * np.floor((s[..., k] + np.pi) / (2 * np.pi))
+            s[..., k] = wrap_angles(s[..., k])
         return (s - np.asarray(self.input_shift)) / np.asarray(self.input_scale)
 
 

@@ -88,7 +88,7 @@ from hopper.integrate import (
 from hopper.params import N_PARAMS, ModelParams
 from hopper.params import preset as preset_params
 from hopper.sensing import noisy_states
-from hopper.state import N_STATE
+from hopper.state import N_STATE, wrap_angles
 from hopper.world import FLAT, N_CELLS, World, pack
 
 __all__ = [
@@ -110,7 +110,6 @@ _OBS_SLICE = slice(INPUT_STATE_INDEX[0], INPUT_STATE_INDEX[-1] + 1)
 assert tuple(range(N_STATE)[_OBS_SLICE]) == tuple(INPUT_STATE_INDEX)
 # Positions of theta and phi among the observations: these are wrapped.
 _ANGLES = slice(1, 3)
-_TWO_PI = 2.0 * math.pi
 #: Bounds of the observation Box (see the module docstring).
 OBSERVATION_LOW = np.array([-np.inf, -np.pi, -np.pi] + [-np.inf] * 6, dtype=np.float64)
 OBSERVATION_HIGH = -OBSERVATION_LOW
@@ -127,8 +126,7 @@ def observe(states: np.ndarray) -> np.ndarray:
     exactly ``pi``, which the Box's closed bound still contains.
     """
     obs = np.array(np.asarray(states, dtype=np.float64)[..., _OBS_SLICE])
-    a = obs[..., _ANGLES]
-    obs[..., _ANGLES] = a - _TWO_PI * np.floor((a + math.pi) / _TWO_PI)
+    obs[..., _ANGLES] = wrap_angles(obs[..., _ANGLES])
     return obs
 
 

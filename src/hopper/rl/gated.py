@@ -19,7 +19,6 @@ was trained.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,21 +28,15 @@ import numpy as np
 from hopper.controllers import MlpController, NetworkSpec
 from hopper.controllers.mlp import mlp_actions_numpy
 from hopper.controllers.network import INPUT_STATE_INDEX
-from hopper.state import MIRROR_SIGNS, PHI
+from hopper.state import MIRROR_SIGNS, PHI, wrap_angles
 
 __all__ = [
     "InnerController",
     "inner_controller",
     "mask_callback",
     "pair_controller",
-    "wrap",
     "wrap_env",
 ]
-
-
-def wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles wrapped to ``[-pi, pi)`` (:func:`hopper.state.wrap_angle`'s formula)."""
-    return angle - 2.0 * math.pi * np.floor((angle + math.pi) / (2.0 * math.pi))
 
 
 @dataclass(frozen=True)
@@ -58,7 +51,7 @@ class InnerController:
 
     def inside(self, states: np.ndarray) -> np.ndarray:
         """(n,) bool: the states (n, 12) where the inner network acts."""
-        return np.abs(wrap(states[:, PHI])) <= self.gate
+        return np.abs(wrap_angles(states[:, PHI])) <= self.gate
 
     def actions(self, states: np.ndarray) -> np.ndarray:
         """Its actions in ``[-1, 1]`` (n, 2) at ``states`` (n, 12)."""
