@@ -901,6 +901,9 @@ def _adaptive_one(
     cause = _CAUSE_NONE
     fell = False
     t_fall = horizon
+    sampled = False
+    post_sample = False
+    h_sample = 0.0
     while t < horizon:
         while i_stop < n_stops - 1 and stops[i_stop] <= t:
             i_stop += 1
@@ -1143,6 +1146,7 @@ def _adaptive_one(
             if held and t == next_sample:
                 n_sample += 1
                 next_sample = (n_sample + 1) * period
+                sampled = True
                 u0h, u1h = sampled_controls(
                     kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, n_sample, hist
                 )
@@ -1165,6 +1169,17 @@ def _adaptive_one(
             h = max(h, h_new)
         else:
             h = h_new
+        # A held control jumps at every sample and the first step after it resolves the jump's
+        # transient: that step starts from what the one after the previous sample found, rather
+        # than from the long steps before the sample (which it used to try, and reject).
+        if post_sample:
+            h_sample = h_new
+            post_sample = False
+        if sampled:
+            if h_sample > 0.0:
+                h = min(h, h_sample)
+            post_sample = True
+            sampled = False
     for j in range(12):
         x_out[j] = x[j]
     mode_out = md[MD_PHASE] if kind == KIND_RAIBERT_SM else update_mode(kind, 0, x, p)
