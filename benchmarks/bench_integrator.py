@@ -9,6 +9,10 @@ integrator gives the mean accepted step and the vector-field evaluations per sim
 
     .venv/bin/python benchmarks/bench_integrator.py                  # raibert 4,000, learned 2,000
     .venv/bin/python benchmarks/bench_integrator.py --quick          # a tenth of the starts
+    .venv/bin/python benchmarks/bench_integrator.py --tolerances 1e-7:1e-9,3e-7:1e-7
+
+``--tolerances`` (rtol:atol,...) times each setting in the same alternation (its key in the
+output ``adaptive rtol:atol``); the first is the one the step and evaluation counts are for.
 
 Prints one JSON object per controller.
 """
@@ -40,6 +44,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a tenth of the starts")
     ap.add_argument("--horizon", type=float, default=5.0)
+    ap.add_argument("--tolerances", default="", help="rtol:atol,... (default: the defaults)")
     args = ap.parse_args()
     starts = frozen_starts()
     T = args.horizon
@@ -51,7 +56,12 @@ def main() -> None:
         evaluate_controller(c, X[:2], horizons=(0.1,), threads=1)
         evaluate_controller(c, X[:2], horizons=(0.1,), threads=1, integrator="adaptive")
         row: dict[str, object] = {"controller": name, "starts": n, "horizon": T}
-        for label, kw in (("adaptive", {"integrator": "adaptive"}), ("rk4", {})):
+        settings: list[tuple[str, dict[str, object]]] = [("adaptive", {"integrator": "adaptive"})]
+        for pair in filter(None, args.tolerances.split(",")):
+            rt, at = (float(v) for v in pair.split(":"))
+            kw = {"integrator": "adaptive", "rtol": rt, "atol": at}
+            settings.append((f"adaptive {rt:g}:{at:g}", kw))
+        for label, kw in (*settings, ("rk4", {})):
             t0 = time.process_time()
             ev = evaluate_controller(c, X, horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]
             cpu = time.process_time() - t0
@@ -62,8 +72,10 @@ def main() -> None:
                 "sim_s_per_cpu_s": sim_s / cpu,
                 "ros": float(ev.summary()["ros"]),
             }
-        a, r = row["adaptive"], row["rk4"]
-        row["speed_ratio"] = a["sim_s_per_cpu_s"] / r["sim_s_per_cpu_s"]  # type: ignore[index]
+        r = row["rk4"]
+        for label, _ in settings:
+            key = "speed_ratio" if label == "adaptive" else f"speed_ratio {label[9:]}"
+            row[key] = row[label]["sim_s_per_cpu_s"] / r["sim_s_per_cpu_s"]  # type: ignore[index]
         res = simulate(X, c, horizon=T, threads=1, integrator="adaptive")
         assert res.steps is not None and res.evaluations is not None
         sim_s = float(np.minimum(res.t_fall, T).sum())

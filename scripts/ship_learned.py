@@ -1,13 +1,14 @@
-"""Ship a controller as the package's ``--controller learned``: weights, configuration, scores.
+"""Ship a controller as the package's ``--controller learned`` (or ``robust``): weights,
+configuration, scores.
 
 Copies a weight file (a 9-H-2 network or an MLP, e.g. ``trained.npz`` of ``hopper reproduce``
-or ``mlp.npz`` exported from a PPO run) to ``src/hopper/data/learned.npz`` and writes its
-sidecar ``learned.json`` with the weights' own metadata (training configuration, seed,
-provenance) plus the evaluation summaries given, and a copy of everything under
+or ``best.npz`` of a PPO run) to ``src/hopper/data/learned.npz`` (``--as robust``:
+``robust.npz``) and writes its sidecar with the weights' own metadata (training configuration,
+seed, provenance) plus the evaluation summaries given, and a copy of everything under
 ``docs/results/NAME/``.  Usage::
 
     .venv/bin/python scripts/ship_learned.py WEIGHTS.npz --name ppo_seed0 \\
-        --evaluation out/eval_best/summary.json [--training runs/x/training.json]
+        --evaluation out/eval_best/summary.json [--training runs/x/training.json] [--as robust]
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--evaluation", type=Path, action="append", default=[],
                    help="summary.json of a `hopper evaluate --out` run (repeatable)")  # fmt: skip
     p.add_argument("--training", type=Path, default=None, help="training record (JSON) to copy")
+    p.add_argument("--as", dest="shipped", choices=("learned", "robust"), default="learned",
+                   help="the shipped name it becomes (default: learned)")  # fmt: skip
     args = p.parse_args(argv)
     try:
         w, spec, meta = load_any_weights(args.weights)
@@ -50,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     ]  # fmt: skip
     results = ROOT / "docs" / "results" / args.name
     results.mkdir(parents=True, exist_ok=True)
-    for target in (ROOT / "src" / "hopper" / "data" / "learned.npz", results / "learned.npz"):
+    file = f"{args.shipped}.npz"
+    for target in (ROOT / "src" / "hopper" / "data" / file, results / file):
         save_weights(target, w, spec, model=meta.get("model"), extra=extra)
     for e in args.evaluation:
         shutil.copyfile(e, results / f"evaluation_{e.parent.name}.json")

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from hopper.cli import main
-from hopper.controllers import HeldControls, RaibertController, controls
+from hopper.controllers import HeldControls, MlpController, RaibertController, controls
 from hopper.evalset import frozen_starts
 from hopper.gym.env import HopperBatch, HopperEnvConfig
 from hopper.integrate import simulate
@@ -39,9 +39,11 @@ from test_bad_input import _fails
 
 P = ModelParams()
 DT = 5e-4
-# One held network (not the gated pair shipped as learned): at the adaptive kernel's accuracy a
-# switch between two networks can turn a rounding difference into another control.
-LEARNED = controller_by_name("robust", None)
+# One held network (not a gated pair, as the shipped learned and robust are): at the adaptive
+# kernel's accuracy a switch between two networks can turn a rounding difference into another
+# control.  The inner network of the shipped robust pair.
+_PAIR = controller_by_name("robust", None)
+LEARNED = MlpController(_PAIR.spec.networks(_PAIR.weights[0])[0], spec=_PAIR.spec.single())
 PERIOD = LEARNED.control_period  # 0.01 s
 X = np.ascontiguousarray(frozen_starts().first(6).states)
 NOISE = SensorNoise(scale=1.0, seed=11)

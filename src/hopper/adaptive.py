@@ -40,10 +40,13 @@ so such stretches cost steps at that rate instead of hanging.
 
 Error control: Hairer's RMS norm with weights ``atol + rtol max(|x|, |x_new|)`` over the 12
 states, step factor ``0.9 err^(-1/5)`` in ``[0.2, 5]`` (no growth right after a rejection),
-steps at most ``max_step``.  A trajectory that needs a step below ``min_step`` ends with cause
-``CAUSE_MIN_STEP``, one that exceeds ``max_steps`` attempted steps with ``CAUSE_MAX_STEPS`` (a
-fall at the time reached, as for non-finite states); no other row is affected, and a batch
-gives the bits of a loop of single runs however it is split.
+steps at most ``max_step``; the first step after a held controller's sample starts from the
+size the first step after the previous sample ended with (the control's jump excites the stiff
+leg stop, and the long steps before the sample would be tried and rejected).  A trajectory
+that needs a step below ``min_step`` ends with cause ``CAUSE_MIN_STEP``, one that exceeds
+``max_steps`` attempted steps with ``CAUSE_MAX_STEPS`` (a fall at the time reached, as for
+non-finite states); no other row is affected, and a batch gives the bits of a loop of single
+runs however it is split.
 """
 
 from __future__ import annotations

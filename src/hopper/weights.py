@@ -164,9 +164,12 @@ def save_controller(
 #: existed: it keeps the COM up from most drops by spinning its body around the hip, and almost
 #: never ends upright (``docs/results/ppo_h20_seed0/``); ``paper-learned`` is the 9-25-2
 #: network of the paper's recipe (``configs/paper.toml``, seed 0, ``docs/results/paper_seed0/``);
-#: ``robust`` is that inner network trained further over random plants, terrain and pushes
-#: (``configs/ppo_robust.toml``, ``docs/results/robust/``), the controller that holds up best
-#: across the robustness suite (``docs/results/robustness_suite/``).
+#: ``robust`` is a gated pair of the same form for plant changes: that inner network trained
+#: further over random plants, terrain and pushes (``configs/ppo_robust.toml``,
+#: ``docs/results/robust/``) within 2 rad of upright, and a recovery network trained over the
+#: same random worlds beyond (``configs/ppo_robust_recovery.toml``,
+#: ``docs/results/robust_pair/``), the controller that holds up best across the robustness
+#: suite (``docs/results/robust_pair/robustness/``).
 SHIPPED_WEIGHTS: dict[str, str] = {
     "learned": "learned.npz",
     "learned-com": "learned_com.npz",
