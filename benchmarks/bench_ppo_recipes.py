@@ -209,9 +209,11 @@ def plot(result: dict[str, Any], path: Path) -> None:
                 idx = np.searchsorted(np.array(xs), grid, side="right") - 1
                 curves.append(np.where(idx >= 0, best[np.maximum(idx, 0)], np.nan))
             c = np.array(curves) * 100.0
-            ax.plot(grid / scale, np.nanmedian(c, axis=0), color=colour, label=recipe)
-            ax.fill_between(grid / scale, np.nanmin(c, axis=0), np.nanmax(c, axis=0),
-                            color=colour, alpha=0.2)  # fmt: skip
+            # From the first snapshot of any seed on.
+            ok = np.isfinite(c).any(axis=0)
+            c, x = c[:, ok], grid[ok] / scale
+            ax.plot(x, np.nanmedian(c, axis=0), color=colour, label=recipe)
+            ax.fill_between(x, np.nanmin(c, axis=0), np.nanmax(c, axis=0), color=colour, alpha=0.2)
     axes[0].set_xlabel("training wall time [min]")
     axes[1].set_xlabel("simulated seconds [thousands]")
     axes[0].set_ylabel("best validation upright@20s so far [%]")
@@ -222,6 +224,11 @@ def plot(result: dict[str, Any], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def replot(path: Path) -> None:
+    """Redraw ``ppo_recipes.png`` beside a ``ppo_recipes.json`` written by :func:`main`."""
+    plot(json.loads(path.read_text()), path.with_suffix(".png"))
 
 
 if __name__ == "__main__":
