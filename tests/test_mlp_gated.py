@@ -167,3 +167,39 @@ def test_a_mirrored_pair_flies_the_mirror_image_of_a_drop() -> None:
 def test_bad_mirrors(kwargs: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         MlpSpec(hidden=HIDDEN, **kwargs)
+
+
+def test_a_reflected_network_computes_the_reflection_exactly() -> None:
+    """reflected_network(w) acts at x as w acts at the reflected state, the hip torque's sign
+    changed, bit for bit; so a mirrored pair of the reflected outer network acts on the
+    negative side exactly as the unmirrored pair does (it copies that side instead)."""
+    from hopper.controllers.mlp import reflected_network
+    from hopper.state import MIRROR_SIGNS
+
+    plain, inner, outer = _pair(gate=1.5, seed=3)
+    one = MlpSpec(hidden=HIDDEN)
+    flipped = reflected_network(outer, plain.spec)
+    assert np.abs(flipped - outer).max() > 0.1
+    X = _states(400, 7)
+    X[:, PHI] = np.random.default_rng(8).uniform(-math.pi + 1e-6, math.pi - 1e-6, 400)
+    a = mlp_actions_numpy(X, flipped, one)
+    b = mlp_actions_numpy(X * MIRROR_SIGNS, outer, one) * np.array([-1.0, 1.0])
+    np.testing.assert_array_equal(a, b)
+    mirrored = MlpController(
+        np.concatenate([inner, flipped]), spec=MlpSpec(hidden=HIDDEN, gate=1.5, mirror=True)
+    )
+    neg = X[X[:, PHI] < -1.5]
+    assert len(neg) > 50
+    np.testing.assert_array_equal(
+        controls(mirrored, neg, P.to_array()), controls(plain, neg, P.to_array())
+    )
+    # Twice is the identity.
+    np.testing.assert_array_equal(reflected_network(flipped, plain.spec), outer)
+
+
+def test_a_reflection_needs_unshifted_reflected_inputs() -> None:
+    from hopper.controllers.mlp import reflected_network
+
+    shifted = MlpSpec(hidden=HIDDEN, input_shift=(1.0, 0.1, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="inputs \\[1\\] are reflected but shifted"):
+        reflected_network(np.zeros(shifted.net_params), shifted)

@@ -276,6 +276,35 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
     return np.where((np.abs(wrapped) <= spec.gate)[..., None], out[0], outer)
 
 
+def reflected_network(weights: np.ndarray, spec: MlpSpec) -> np.ndarray:
+    """The weights ``(net_params,)`` of one network that computes the reflection of the network
+    ``weights``: actions ``a'(x) = R_u a(R_x x)``, with ``R_x`` the state's reflection x -> -x
+    (:data:`hopper.state.MIRROR_SIGNS`) and ``R_u`` the hip torque's sign.
+
+    The first layer's columns of the reflected inputs and the hip-torque output's row and bias
+    change sign, so the result is exact (sign changes round nowhere), but where an angle sits on
+    its wrap at -pi.  Used to let a mirrored pair (``MlpSpec.mirror``) copy the negative side of
+    an outer network instead of its positive side.  ``ValueError`` if a reflected input is
+    shifted (the scaling would not commute with the reflection) or the hip torque's range is
+    not symmetric.
+    """
+    from hopper.controllers.network import INPUT_STATE_INDEX
+
+    one = spec.single()
+    signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)]
+    shifted = [i for i, (sg, sh) in enumerate(zip(signs, one.input_shift, strict=True))
+               if sg < 0.0 and sh != 0.0]  # fmt: skip
+    if shifted:
+        raise ValueError(f"inputs {shifted} are reflected but shifted: no exact reflection")
+    if one.u0_range[0] != -one.u0_range[1]:
+        raise ValueError(f"u0_range={list(one.u0_range)} is not symmetric: no exact reflection")
+    layers = [(W.copy(), b.copy()) for W, b in one.unflatten(weights)]
+    layers[0][0][:, :] *= signs[None, :]
+    layers[-1][0][0, :] *= -1.0
+    layers[-1][1][0] *= -1.0
+    return one.flatten(layers)
+
+
 def _forward(a: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     for W, b in layers[:-1]:
         a = np.tanh(a @ W.T + b)
