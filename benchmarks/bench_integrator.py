@@ -56,12 +56,15 @@ def main() -> None:
         evaluate_controller(c, X[:2], horizons=(0.1,), threads=1)
         evaluate_controller(c, X[:2], horizons=(0.1,), threads=1, integrator="adaptive")
         row: dict[str, object] = {"controller": name, "starts": n, "horizon": T}
-        settings: list[tuple[str, dict[str, object]]] = [("adaptive", {"integrator": "adaptive"})]
+        # (output key, its speed-ratio key, keywords of evaluate_controller)
+        settings: list[tuple[str, str, dict[str, object]]] = [
+            ("adaptive", "speed_ratio", {"integrator": "adaptive"})
+        ]
         for pair in filter(None, args.tolerances.split(",")):
             rt, at = (float(v) for v in pair.split(":"))
             kw = {"integrator": "adaptive", "rtol": rt, "atol": at}
-            settings.append((f"adaptive {rt:g}:{at:g}", kw))
-        for label, kw in (*settings, ("rk4", {})):
+            settings.append((f"adaptive {rt:g}:{at:g}", f"speed_ratio {rt:g}:{at:g}", kw))
+        for label, _, kw in (*settings, ("rk4", "", {})):
             t0 = time.process_time()
             ev = evaluate_controller(c, X, horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]
             cpu = time.process_time() - t0
@@ -73,8 +76,7 @@ def main() -> None:
                 "ros": float(ev.summary()["ros"]),
             }
         r = row["rk4"]
-        for label, _ in settings:
-            key = "speed_ratio" if label == "adaptive" else f"speed_ratio {label[9:]}"
+        for label, key, _ in settings:
             row[key] = row[label]["sim_s_per_cpu_s"] / r["sim_s_per_cpu_s"]  # type: ignore[index]
         res = simulate(X, c, horizon=T, threads=1, integrator="adaptive")
         assert res.steps is not None and res.evaluations is not None

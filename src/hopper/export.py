@@ -42,11 +42,16 @@ from typing import Any
 import numpy as np
 
 from hopper.controllers import Controller, MlpController, NetworkController
-from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX, N_INPUTS
+from hopper.controllers.network import (
+    INPUT_MIRROR_SIGNS,
+    INPUT_NAMES,
+    INPUT_STATE_INDEX,
+    N_INPUTS,
+)
 from hopper.controllers.ranges import bounds, centre_half
 from hopper.io import atomic_path, provenance, write_json
 from hopper.params import ModelParams
-from hopper.state import MIRROR_SIGNS, PHI, STATE_NAMES, STATE_UNITS, THETA
+from hopper.state import PHI, STATE_NAMES, STATE_UNITS, THETA
 
 ParamsLike = ModelParams | None  # the plant (None: the tedrake preset)
 
@@ -220,7 +225,7 @@ def onnx_model(
             if controller.spec.mirror:
                 # The outer network on the reflected inputs, its hip torque reflected back,
                 # where the body leans to negative angles (hopper.controllers.mlp, "Mirror").
-                signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)][None, :]
+                signs = INPUT_MIRROR_SIGNS[None, :]
                 reflected_in = node(
                     "Div",
                     [node("Sub", [node("Mul", [x9w, const("mirror_signs", signs)],

@@ -50,7 +50,15 @@ from typing import Any
 import numpy as np
 
 from hopper._jit import njit
-from hopper.controllers.network import N_INPUTS, N_NETSPEC, N_OUTPUTS, NS_HI, NS_LO, NetworkSpec
+from hopper.controllers.network import (
+    INPUT_MIRROR_SIGNS,
+    N_INPUTS,
+    N_NETSPEC,
+    N_OUTPUTS,
+    NS_HI,
+    NS_LO,
+    NetworkSpec,
+)
 from hopper.controllers.ranges import action_to_control, actions_to_controls
 from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
 
@@ -288,10 +296,8 @@ def reflected_network(weights: np.ndarray, spec: MlpSpec) -> np.ndarray:
     shifted (the scaling would not commute with the reflection) or the hip torque's range is
     not symmetric.
     """
-    from hopper.controllers.network import INPUT_STATE_INDEX
-
     one = spec.single()
-    signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)]
+    signs = INPUT_MIRROR_SIGNS
     shifted = [i for i, (sg, sh) in enumerate(zip(signs, one.input_shift, strict=True))
                if sg < 0.0 and sh != 0.0]  # fmt: skip
     if shifted:

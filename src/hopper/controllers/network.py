@@ -27,12 +27,14 @@ import numpy as np
 
 from hopper._jit import njit
 from hopper.controllers.ranges import bounds, unit_to_control, unit_to_controls
-from hopper.state import PHI, THETA, wrap_angle, wrap_angles
+from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
 
 N_INPUTS = 9
 N_OUTPUTS = 2
 #: State indices of the network inputs, in order.
 INPUT_STATE_INDEX = (1, 2, 3, 4, 5, 6, 7, 8, 9)
+#: Signs of the inputs under the reflection x -> -x (:data:`hopper.state.MIRROR_SIGNS`).
+INPUT_MIRROR_SIGNS = MIRROR_SIGNS[list(INPUT_STATE_INDEX)]
 INPUT_NAMES = ("y_ft", "theta", "phi", "r", "x_ft_dot", "y_ft_dot", "theta_dot", "phi_dot", "r_dot")
 
 # Layout of the packed specification vector: shifts, scales, output lows, output highs.

@@ -27,8 +27,8 @@ import numpy as np
 
 from hopper.controllers import MlpController, NetworkSpec
 from hopper.controllers.mlp import mlp_actions_numpy
-from hopper.controllers.network import INPUT_STATE_INDEX
-from hopper.state import MIRROR_SIGNS, PHI, wrap_angles
+from hopper.controllers.network import INPUT_MIRROR_SIGNS, INPUT_STATE_INDEX
+from hopper.state import PHI, wrap_angles
 
 __all__ = [
     "InnerController",
@@ -141,7 +141,7 @@ def wrap_env(venv: Any, inner: InnerController, scale: NetworkSpec | None = None
         raise ValueError("a mirrored pair needs the observations' scaling (scale=)")
     shift = np.asarray(scale.input_shift) if scale is not None else np.zeros(9)
     width = np.asarray(scale.input_scale) if scale is not None else np.ones(9)
-    signs = MIRROR_SIGNS[list(INPUT_STATE_INDEX)]
+    signs = INPUT_MIRROR_SIGNS
     phi_col = INPUT_STATE_INDEX.index(PHI)
 
     def negative(obs: np.ndarray) -> np.ndarray:
