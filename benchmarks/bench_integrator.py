@@ -11,8 +11,9 @@ integrator gives the mean accepted step and the vector-field evaluations per sim
     .venv/bin/python benchmarks/bench_integrator.py --quick          # a tenth of the starts
     .venv/bin/python benchmarks/bench_integrator.py --tolerances 1e-7:1e-9,3e-7:1e-7
 
-``--tolerances`` (rtol:atol,...) times each setting in the same alternation (its key in the
-output ``adaptive rtol:atol``); the first is the one the step and evaluation counts are for.
+``--tolerances`` (rtol:atol or rtol:atol:rate_scale, comma-separated) times each setting in
+the same alternation (its key in the output ``adaptive rtol:atol[:rate_scale]``); the step and
+evaluation counts are the defaults'.
 
 Prints one JSON object per controller.
 """
@@ -20,11 +21,13 @@ Prints one JSON object per controller.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 
 import numpy as np
 
+from hopper.adaptive import AdaptiveSettings
 from hopper.analysis.ros import evaluate_controller
 from hopper.controllers import RaibertController
 from hopper.evalset import frozen_starts
@@ -60,10 +63,14 @@ def main() -> None:
         settings: list[tuple[str, str, dict[str, object]]] = [
             ("adaptive", "speed_ratio", {"integrator": "adaptive"})
         ]
-        for pair in filter(None, args.tolerances.split(",")):
-            rt, at = (float(v) for v in pair.split(":"))
-            kw = {"integrator": "adaptive", "rtol": rt, "atol": at}
-            settings.append((f"adaptive {rt:g}:{at:g}", f"speed_ratio {rt:g}:{at:g}", kw))
+        for text in filter(None, args.tolerances.split(",")):
+            values = [float(v) for v in text.split(":")]
+            tol = AdaptiveSettings(rtol=values[0], atol=values[1])
+            if len(values) == 3:
+                tol = dataclasses.replace(tol, rate_scale=values[2])
+            key = ":".join(f"{v:g}" for v in values)
+            kw = {"integrator": "adaptive", "adaptive": tol}
+            settings.append((f"adaptive {key}", f"speed_ratio {key}", kw))
         for label, _, kw in (*settings, ("rk4", "", {})):
             t0 = time.process_time()
             ev = evaluate_controller(c, X, horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]

@@ -180,29 +180,36 @@ def test_raibert_phase_slides_on_r_dot_zero() -> None:
     while the hip torque jumps between COMPRESSION and OTHER: both phases push r_dot back onto
     zero, a sliding mode.  Integrated as Filippov's convex combination it takes a few dozen
     switches (chattering at the 1e-4 s dwell took thousands), and its fall time is the limit of
-    fixed-step RK4, which chatters at its own step: within 1e-5 s of RK4 at dt = 1e-6, closer
+    fixed-step RK4, which chatters at its own step: within 1e-5 s of RK4 at dt = 1e-6 with the
+    rates held to atol (rate_scale 1), within 3e-5 s at the defaults (start 129's leg comes to
+    rest on r_dot = 0 differently with the rates' tolerance at 1e-6 m/s), and at both closer
     than RK4 at dt = 1e-4 comes."""
     X = frozen_starts().first(130).states[[35, 129]]
     c = RaibertController()
     for x in X:
-        _, ids, out = _events_log(x, c, 1.0)
-        assert 0 < np.count_nonzero(ids == EV_RDOT) < 100
         fine = simulate(x, c, horizon=1.0, dt=1e-6)
         coarse = simulate(x, c, horizon=1.0, dt=1e-4)
         assert fine.fell
-        err = abs(float(out["t_fall"][0]) - fine.t_fall)
-        assert err < 1e-5
-        assert err < abs(coarse.t_fall - fine.t_fall)
+        for settings, bound in ((AdaptiveSettings(rate_scale=1.0), 1e-5),
+                                (AdaptiveSettings(), 3e-5)):  # fmt: skip
+            _, ids, out = _events_log(x, c, 1.0, settings)
+            assert 0 < np.count_nonzero(ids == EV_RDOT) < 100
+            err = abs(float(out["t_fall"][0]) - fine.t_fall)
+            assert err < bound
+            assert err < abs(coarse.t_fall - fine.t_fall)
 
 
-def _events_log(x0: np.ndarray, controller, horizon: float):  # type: ignore[no-untyped-def]
-    """As :func:`_events` at the default settings, with room for thousands of switches."""
+def _events_log(  # type: ignore[no-untyped-def]
+    x0: np.ndarray, controller, horizon: float, settings: AdaptiveSettings | None = None
+):
+    """As :func:`_events` (default settings unless given), with room for thousands of
+    switches."""
     out = run_adaptive(
         np.atleast_2d(x0), controller, controller.weights_array(), np.zeros(1, np.int64),
         ModelParams().to_array()[None, :], np.zeros(1, np.int64), period=0.0, horizon=horizon,
         reward=np.array([0.05, 2.0, 0.0]), watch=np.array([0.5, 1.0]), windows=[horizon],
         window=1.0, stop_clear=False, record_dt=1e-3, n_rec=0, threads=1,
-        settings=AdaptiveSettings(), n_events=20000,
+        settings=settings or AdaptiveSettings(), n_events=20000,
     )  # fmt: skip
     ids = out["event_id"][0]
     return out["event_time"][0], ids[ids >= 0], out
@@ -305,3 +312,29 @@ def test_rk4_rejects_adaptive_settings() -> None:
         simulate(drop_states(0.0, 0.0), ZeroController(), horizon=0.1, integrator="euler")
     with pytest.raises(ValueError, match="rtol"):
         AdaptiveSettings(rtol=0.0)
+
+
+def test_rate_scale_loosens_only_the_rates() -> None:
+    """The rates' tolerance ``atol * rate_scale`` cuts the steps that the leg's stiff stop took
+    (benchmarks/README.md), for Raibert's controller and the held MLP alike, and Raibert's
+    fall times stay within 1e-5 s of a tight reference (rate_scale 1: Hairer's norm with one
+    atol, the norm of before)."""
+    from hopper.weights import load_controller, shipped_weights_path
+
+    X = frozen_starts(6).states
+    tight_ref = AdaptiveSettings(rtol=1e-10, atol=1e-12, rate_scale=1.0, ground_band=1e-11)
+    for c in (RaibertController(), load_controller(shipped_weights_path("learned"))):
+        runs = {}
+        for rs in (1.0, 1000.0):
+            tol = AdaptiveSettings(rate_scale=rs)
+            runs[rs] = simulate(X, c, horizon=1.5, integrator="adaptive", adaptive=tol)
+        assert runs[1000.0].steps.sum() < 0.8 * runs[1.0].steps.sum()  # type: ignore[union-attr]
+        if isinstance(c, RaibertController):
+            ref = simulate(X, c, horizon=1.5, integrator="adaptive", adaptive=tight_ref)
+            assert ref.fell.sum() >= 4
+            for r in runs.values():
+                assert np.median(np.abs(r.t_fall - ref.t_fall)) < 1e-5
+    assert AdaptiveSettings().rate_scale == 1000.0
+    assert AdaptiveSettings(rate_scale=50.0).to_array()[8] == pytest.approx(50.0 * 1e-9)
+    with pytest.raises(ValueError, match="rate_scale"):
+        AdaptiveSettings(rate_scale=0.0)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hopper.adaptive import AdaptiveSettings
 from hopper.cli import main
 from hopper.controllers import HeldControls, MlpController, RaibertController, controls
 from hopper.evalset import frozen_starts
@@ -25,6 +26,7 @@ from hopper.integrate import simulate
 from hopper.named import controller_by_name
 from hopper.params import N_PARAMS, N_SENSING, P_TERRAIN_OFFSET, ModelParams
 from hopper.sensing import noisy_states, observation_normal, sensing_offset
+from hopper.state import R_DOT, X_FT_DOT
 from hopper.world import (
     FLAT,
     Push,
@@ -204,11 +206,15 @@ def test_adaptive_kernel_draws_the_same_noise_and_delay() -> None:
     world = World(sensor_noise=NOISE, delay=PERIOD)
     res = simulate(X, LEARNED, world=world, dt=DT, horizon=n * PERIOD, integrator="adaptive")
     ref = _by_hand(world, n, integrator="adaptive")
-    close = np.abs(res.final_state - ref).max()
+    # In units of each state's absolute tolerance (the rates' is rate_scale times atol).
+    tol = AdaptiveSettings()
+    scale = np.full(12, tol.atol)
+    scale[X_FT_DOT : R_DOT + 1] *= tol.rate_scale
+    close = (np.abs(res.final_state - ref) / scale).max()
     other_seed = World(sensor_noise=SensorNoise(1.0, seed=12), delay=PERIOD)
     far = simulate(X, LEARNED, world=other_seed, dt=DT, horizon=n * PERIOD, integrator="adaptive")
-    assert close < 1e-6
-    assert np.abs(far.final_state - ref).max(axis=1).min() > 1e4 * close
+    assert close < 1e3
+    assert (np.abs(far.final_state - ref) / scale).max(axis=1).min() > 1e4 * close
 
 
 def test_env_observations_carry_the_same_noise_and_delay() -> None:

@@ -38,15 +38,18 @@ onto the surface.  Any other switch that reverses within 1e-7 s (a foot chatteri
 ground) is held for ``dwell`` seconds (default 1e-4 s, the RK4 step) before it may switch back,
 so such stretches cost steps at that rate instead of hanging.
 
-Error control: Hairer's RMS norm with weights ``atol + rtol max(|x|, |x_new|)`` over the 12
-states, step factor ``0.9 err^(-1/5)`` in ``[0.2, 5]`` (no growth right after a rejection),
-steps at most ``max_step``; the first step after a held controller's sample starts from the
-size the first step after the previous sample ended with (the control's jump excites the stiff
-leg stop, and the long steps before the sample would be tried and rejected).  A trajectory
-that needs a step below ``min_step`` ends with cause ``CAUSE_MIN_STEP``, one that exceeds
-``max_steps`` attempted steps with ``CAUSE_MAX_STEPS`` (a fall at the time reached, as for
-non-finite states); no other row is affected, and a batch gives the bits of a loop of single
-runs however it is split.
+Error control: Hairer's RMS norm with weights ``atol_j + rtol max(|x_j|, |x_new,j|)`` over the
+12 states, ``atol_j = atol`` for positions and angles and ``atol * rate_scale`` for the five
+rates (default 1e-9 and 1e-6: with the leg resting on its stiff stop in flight, r_dot sits near
+zero and a rate tolerance of 1e-9 m/s made the stop's decaying transient set the step;
+benchmarks/README.md has the accuracy study), step factor ``0.9 err^(-1/5)`` in ``[0.2, 5]``
+(no growth right after a rejection), steps at most ``max_step``; the first step after a held
+controller's sample starts from the size the first step after the previous sample ended with
+(the control's jump excites the stiff leg stop, and the long steps before the sample would be
+tried and rejected).  A trajectory that needs a step below ``min_step`` ends with cause
+``CAUSE_MIN_STEP``, one that exceeds ``max_steps`` attempted steps with ``CAUSE_MAX_STEPS`` (a
+fall at the time reached, as for non-finite states); no other row is affected, and a batch
+gives the bits of a loop of single runs however it is split.
 """
 
 from __future__ import annotations
@@ -85,6 +88,7 @@ from hopper.params import (
     P_rs0,
 )
 from hopper.sensing import sampled_controls, sensing_history
+from hopper.state import R_DOT, X_FT_DOT
 from hopper.world import ground_height
 
 #: Integrators of :func:`hopper.integrate.simulate`.
@@ -184,6 +188,14 @@ class AdaptiveSettings:
     atol: float = field(
         default=1e-9, metadata={"unit": "m, rad, m/s, rad/s, s (per state)", "source": "idem"}
     )
+    #: The five rates (x_ft_dot, y_ft_dot, theta_dot, phi_dot, r_dot) have the absolute
+    #: tolerance ``atol * rate_scale`` [m/s, rad/s]: a rate that rests near zero (r_dot with the
+    #: leg on its stiff stop in flight) would otherwise be held to ``atol`` alone, and its
+    #: decaying stop transient, which the positions do not feel, would set the step.
+    rate_scale: float = field(
+        default=1000.0,
+        metadata={"unit": "1/s", "source": "accuracy study (benchmarks/README.md)"},
+    )
     max_step: float = field(default=0.05, metadata={"unit": "s", "source": "decided"})
     min_step: float = field(default=1e-10, metadata={"unit": "s", "source": "decided"})
     max_steps: int = field(
@@ -203,7 +215,10 @@ class AdaptiveSettings:
     )
 
     def __post_init__(self) -> None:
-        for name in ("rtol", "atol", "max_step", "min_step", "event_tol", "dwell", "ground_band"):
+        for name in (
+            "rtol", "atol", "rate_scale", "max_step", "min_step", "event_tol", "dwell",
+            "ground_band",
+        ):  # fmt: skip
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} must be a positive finite number")
@@ -217,7 +232,8 @@ class AdaptiveSettings:
     def to_array(self) -> np.ndarray:
         return np.array(
             [self.rtol, self.atol, self.max_step, self.min_step, float(self.max_steps),
-             self.event_tol, self.dwell, self.ground_band]
+             self.event_tol, self.dwell, self.ground_band,
+             self.atol * self.rate_scale]
         )  # fmt: skip
 
     def to_dict(self) -> dict[str, Any]:
@@ -823,6 +839,7 @@ def _adaptive_one(
     ev_tol = tol[5]
     dwell = tol[6]
     ground_band = max(DEAD_BAND * atol, tol[7])
+    atol_rates = tol[8]
     x = np.zeros(n)
     for j in range(12):
         x[j] = x0[j]
@@ -1007,7 +1024,8 @@ def _adaptive_one(
                     if not (math.isfinite(v) and math.isfinite(K[6, j])):
                         finite = False
                         break
-                    q = err[j] / (atol + rtol * max(abs(x[j]), abs(v)))
+                    a_j = atol_rates if X_FT_DOT <= j <= R_DOT else atol
+                    q = err[j] / (a_j + rtol * max(abs(x[j]), abs(v)))
                     e2 += q * q
                 en = math.sqrt(e2 / 12.0) if finite else math.inf
                 if not en <= 1.0:

@@ -489,6 +489,7 @@ def evaluate_controller(
     rtol: float | None = None,
     atol: float | None = None,
     max_step: float | None = None,
+    adaptive: Any = None,
 ) -> Evaluation:
     """Simulate ``controller`` from every start and measure ROS@T (metric.md §2-§3).
 
@@ -512,14 +513,15 @@ def evaluate_controller(
     criterion : the success criterion of ``success`` and of the headline figures
         (``com``, ``clear``, ``upright``; metric.md §2); all three are measured.
     success : thresholds of ``upright`` (default :class:`hopper.integrate.SuccessParams`).
-    integrator, rtol, atol, max_step : as :func:`hopper.integrate.simulate` (``adaptive``:
-        ``dt`` is then only the grid of the horizons; ``dt_check`` halves the tolerances).
+    integrator, rtol, atol, max_step, adaptive : as :func:`hopper.integrate.simulate`
+        (``adaptive``: ``dt`` is then only the grid of the horizons; ``dt_check`` halves the
+        tolerances).
 
     Returns
     -------
     :class:`Evaluation`.
     """
-    numerics, extra = numerics_config(integrator, dt, rtol, atol, max_step)
+    numerics, extra = numerics_config(integrator, dt, rtol, atol, max_step, adaptive)
     if criterion not in CRITERIA:
         raise ValueError(f"criterion={criterion!r}; allowed: {', '.join(CRITERIA)}")
     model = model if model is not None else ModelParams()
@@ -601,22 +603,30 @@ def evaluate_controller(
 
 
 def numerics_config(
-    integrator: str, dt: float, rtol: float | None, atol: float | None, max_step: float | None
+    integrator: str,
+    dt: float,
+    rtol: float | None,
+    atol: float | None,
+    max_step: float | None,
+    adaptive: Any = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """The integrator's settings to record, and the keywords that ask ``simulate`` for them.
 
     ``rk4`` records ``dt`` and passes nothing (the default path); ``adaptive`` records every
-    setting of :class:`hopper.adaptive.AdaptiveSettings` and the output grid ``dt``.
+    setting of :class:`hopper.adaptive.AdaptiveSettings` (``adaptive``, default its defaults,
+    with ``rtol``, ``atol``, ``max_step`` replaced where given) and the output grid ``dt``.
     """
     if integrator == "rk4":
-        if rtol is not None or atol is not None or max_step is not None:
-            raise ValueError("rtol, atol and max_step apply to integrator='adaptive' only")
+        if rtol is not None or atol is not None or max_step is not None or adaptive is not None:
+            raise ValueError(
+                "rtol, atol, max_step and adaptive apply to integrator='adaptive' only"
+            )
         return {"integrator": "rk4", "dt": float(dt)}, {}
     if integrator != "adaptive":
         raise ValueError(f"integrator={integrator!r}; allowed: rk4, adaptive")
     from hopper.adaptive import AdaptiveSettings
 
-    base = AdaptiveSettings()
+    base = adaptive if adaptive is not None else AdaptiveSettings()
     settings = dataclasses.replace(
         base,
         rtol=base.rtol if rtol is None else float(rtol),

@@ -168,7 +168,8 @@ def add_integrator_options(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument(
         "--atol", type=float, default=None,
-        help="adaptive: absolute error tolerance, state units (default 1e-9)",
+        help="adaptive: absolute error tolerance of positions and angles, m and rad (default "
+        "1e-9; the five rates' is 1000/s times it)",
     )  # fmt: skip
     p.add_argument(
         "--max-step", type=float, default=None,
