@@ -21,13 +21,12 @@ Prints one JSON object per controller.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 
 import numpy as np
+from accuracy_integrator import parse_setting  # the same --tolerances syntax
 
-from hopper.adaptive import AdaptiveSettings
 from hopper.analysis.ros import evaluate_controller
 from hopper.controllers import RaibertController
 from hopper.evalset import frozen_starts
@@ -64,11 +63,8 @@ def main() -> None:
             ("adaptive", "speed_ratio", {"integrator": "adaptive"})
         ]
         for text in filter(None, args.tolerances.split(",")):
-            values = [float(v) for v in text.split(":")]
-            tol = AdaptiveSettings(rtol=values[0], atol=values[1])
-            if len(values) == 3:
-                tol = dataclasses.replace(tol, rate_scale=values[2])
-            key = ":".join(f"{v:g}" for v in values)
+            _, tol = parse_setting(text)
+            key = ":".join(f"{float(v):g}" for v in text.split(":"))
             kw = {"integrator": "adaptive", "adaptive": tol}
             settings.append((f"adaptive {key}", f"speed_ratio {key}", kw))
         for label, _, kw in (*settings, ("rk4", "", {})):

@@ -839,7 +839,10 @@ def _adaptive_one(
     ev_tol = tol[5]
     dwell = tol[6]
     ground_band = max(DEAD_BAND * atol, tol[7])
-    atol_rates = tol[8]
+    # Per-state absolute tolerances of the error norm: atol, and atol * rate_scale (tol[8]) for
+    # the five rates.
+    abs_tol = np.full(12, atol)
+    abs_tol[X_FT_DOT : R_DOT + 1] = tol[8]
     x = np.zeros(n)
     for j in range(12):
         x[j] = x0[j]
@@ -1024,8 +1027,7 @@ def _adaptive_one(
                     if not (math.isfinite(v) and math.isfinite(K[6, j])):
                         finite = False
                         break
-                    a_j = atol_rates if X_FT_DOT <= j <= R_DOT else atol
-                    q = err[j] / (a_j + rtol * max(abs(x[j]), abs(v)))
+                    q = err[j] / (abs_tol[j] + rtol * max(abs(x[j]), abs(v)))
                     e2 += q * q
                 en = math.sqrt(e2 / 12.0) if finite else math.inf
                 if not en <= 1.0:
