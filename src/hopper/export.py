@@ -79,8 +79,11 @@ def _require_onnx() -> Any:
 
 
 def exportable(controller: Controller) -> bool:
-    """True for the controllers with weights that :func:`onnx_model` can write."""
-    return isinstance(controller, NetworkController | MlpController)
+    """True for the controllers with weights that :func:`onnx_model` can write (not those with
+    a righting reflex, whose Newton iterations have no ONNX graph here)."""
+    if isinstance(controller, MlpController):
+        return controller.spec.reflex is None
+    return isinstance(controller, NetworkController)
 
 
 def architecture(controller: NetworkController | MlpController) -> str:

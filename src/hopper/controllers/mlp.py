@@ -60,6 +60,7 @@ from hopper.controllers.network import (
     NetworkSpec,
 )
 from hopper.controllers.ranges import action_to_control, actions_to_controls
+from hopper.controllers.reflex import N_REFLEX, RightingReflex, reflex_engaged, reflex_torque
 from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
 
 #: Index in the packed specification of the number of hidden layers (then the sizes).
@@ -106,6 +107,11 @@ class MlpSpec:
         metadata={"doc": "gated pair: the outer network acts on the reflected state where "
                   "wrap(phi) < -gate (module docstring)"},
     )  # fmt: skip
+    reflex: RightingReflex | None = field(
+        default=None,
+        metadata={"doc": "the righting reflex of a drop's first flight, acting before the "
+                  "networks where it is engaged (hopper.controllers.reflex), or None"},
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         hidden = tuple(self.hidden)
@@ -139,6 +145,11 @@ class MlpSpec:
                 f"mirror=True needs a hip-torque range symmetric about 0; u0_range="
                 f"{tuple(self.u0_range)!r}"
             )
+        if self.reflex is not None:
+            if not isinstance(self.reflex, RightingReflex):
+                raise ValueError(f"reflex={self.reflex!r} must be a RightingReflex or None")
+            if self.control_period == 0.0:
+                raise ValueError("a reflex needs a sampled controller (control_period > 0)")
         # The scalings and ranges are validated by the network's own specification.
         self.network_spec()
 
@@ -158,12 +169,16 @@ class MlpSpec:
 
     @property
     def architecture(self) -> str:
-        """``"9-64-64-2 MLP"``, or ``"two 9-64-64-2 MLPs gated at |phi| = 2 rad"``."""
+        """``"9-64-64-2 MLP"``, or ``"two 9-64-64-2 MLPs gated at |phi| = 2 rad"`` (and
+        ``", after a righting reflex"``)."""
         one = "-".join(str(n) for n in self.layer_sizes)
+        after = ", after a righting reflex" if self.reflex is not None else ""
         if not self.gated:
-            return f"{one} MLP"
-        return f"two {one} MLPs gated at |phi| = {self.gate:g} rad" + (
-            ", the outer one mirrored" if self.mirror else ""
+            return f"{one} MLP{after}"
+        return (
+            f"two {one} MLPs gated at |phi| = {self.gate:g} rad"
+            + (", the outer one mirrored" if self.mirror else "")
+            + after
         )
 
     @property
@@ -191,15 +206,19 @@ class MlpSpec:
         return (w[:n], w[n:]) if self.gated else (w,)
 
     def single(self) -> MlpSpec:
-        """The specification of one network of the pair (itself when not gated)."""
-        return dataclasses.replace(self, gate=0.0, mirror=False)
+        """The specification of one network of the pair (itself when not gated), without a
+        reflex."""
+        return dataclasses.replace(self, gate=0.0, mirror=False, reflex=None)
 
     def to_array(self) -> np.ndarray:
-        """The packed ``(22 + 1 + L,)`` specification read by the kernel (gated: ``+ 2``)."""
+        """The packed ``(22 + 1 + L,)`` specification read by the kernel (gated: ``+ 3``; with a
+        reflex: ``+ N_REFLEX`` at the end, :meth:`RightingReflex.to_array`)."""
         head = self.network_spec().to_array()
         parts = [head, np.array([float(len(self.hidden))]), np.asarray(self.hidden, float)]
         if self.gated:
             parts.append(np.array([self.gate, float(self.net_params), float(self.mirror)]))
+        if self.reflex is not None:
+            parts.append(self.reflex.to_array())
         return np.concatenate(parts)
 
     def to_dict(self) -> dict[str, Any]:
@@ -213,6 +232,8 @@ class MlpSpec:
             del d["gate"]
         if not self.mirror:
             del d["mirror"]
+        if self.reflex is None:
+            del d["reflex"]
         d["kind"] = "mlp"
         return d
 
@@ -227,6 +248,8 @@ class MlpSpec:
         for k, v in d.items():
             if k == "hidden":
                 kw[k] = tuple(int(e) for e in v)
+            elif k == "reflex":
+                kw[k] = None if v is None else RightingReflex.from_dict(dict(v))
             elif isinstance(v, list | tuple):
                 kw[k] = tuple(float(e) for e in v)
             else:
@@ -274,14 +297,37 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
     scaled = spec.network_spec().scale_inputs(x)
     out = [_forward(scaled, spec.unflatten(w)) for w in nets]
     if not spec.gated:
-        return out[0]
+        return _with_reflex(x, out[0], spec)
     wrapped = wrap_angles(x[..., PHI])
     outer = out[1]
     if spec.mirror:
         reflected = _forward(spec.network_spec().scale_inputs(x * MIRROR_SIGNS),
                              spec.unflatten(nets[1])) * np.array([-1.0, 1.0])  # fmt: skip
         outer = np.where((wrapped < 0.0)[..., None], reflected, outer)
-    return np.where((np.abs(wrapped) <= spec.gate)[..., None], out[0], outer)
+    return _with_reflex(x, np.where((np.abs(wrapped) <= spec.gate)[..., None], out[0], outer), spec)
+
+
+def _with_reflex(x: np.ndarray, actions: np.ndarray, spec: MlpSpec) -> np.ndarray:
+    """``actions`` (..., 2), with the reflex's where it is engaged (the kernel's functions, one
+    state at a time: the reflex has no second, NumPy, form)."""
+    if spec.reflex is None:
+        return actions
+    packed = spec.to_array()
+    o = packed.shape[0] - N_REFLEX
+    flat_x = x.reshape(-1, x.shape[-1])
+    flat_a = actions.reshape(-1, 2).copy()
+    for i in range(flat_x.shape[0]):
+        a = _reflex_action(np.ascontiguousarray(flat_x[i]), packed, o)
+        if a is not None:
+            flat_a[i] = a
+    return flat_a.reshape(actions.shape)
+
+
+def _reflex_action(x: np.ndarray, packed: np.ndarray, o: int) -> tuple[float, float] | None:
+    if not reflex_engaged(x, packed, o):
+        return None
+    found, a0, a1 = _reflex_actions(x, packed, o)
+    return (a0, a1) if found else None
 
 
 def reflected_network(weights: np.ndarray, spec: MlpSpec) -> np.ndarray:
@@ -368,7 +414,16 @@ def mlp_gated_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple
     """Actions of one state: the network's, or those of the acting network of a gated pair
     (the outer one on the reflected state, its hip torque reflected, where mirrored)."""
     tail = NS_MLP_LAYERS + 1 + int(netspec[NS_MLP_LAYERS])
-    if netspec.shape[0] <= tail:
+    extra = netspec.shape[0] - tail
+    if extra >= N_REFLEX:
+        # A reflex block ends the specification: it acts first, where it is engaged.
+        o = netspec.shape[0] - N_REFLEX
+        if reflex_engaged(x, netspec, o):
+            found, a0, a1 = _reflex_actions(x, netspec, o)
+            if found:
+                return a0, a1
+        extra -= N_REFLEX
+    if extra == 0:
         return mlp_action(x, w, netspec)
     n = int(netspec[tail + 1])
     phi = wrap_angle(x[PHI])
@@ -381,6 +436,17 @@ def mlp_gated_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple
         a0, a1 = mlp_action(xm, w[n : 2 * n], netspec)
         return -a0, a1
     return mlp_action(x, w[n : 2 * n], netspec)
+
+
+@njit(cache=True)
+def _reflex_actions(x: np.ndarray, netspec: np.ndarray, o: int) -> tuple[bool, float, float]:
+    """The reflex's controls as actions in ``[-1, 1]`` (its torque, the leg actuator held)."""
+    u0, found = reflex_torque(x, netspec, o)
+    lo0, hi0 = netspec[NS_LO], netspec[NS_HI]
+    lo1, hi1 = netspec[NS_LO + 1], netspec[NS_HI + 1]
+    a0 = (u0 - 0.5 * (lo0 + hi0)) / (0.5 * (hi0 - lo0))
+    a1 = -0.5 * (lo1 + hi1) / (0.5 * (hi1 - lo1))
+    return found, min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0)
 
 
 @njit(cache=True)
