@@ -25,7 +25,7 @@ from hopper.controllers.reflex import (
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import simulate
 from hopper.params import ModelParams
-from hopper.state import PHI, PHI_DOT, R, THETA, THETA_DOT, Y_FT, wrap_angles
+from hopper.state import PHI, PHI_DOT, THETA, THETA_DOT, Y_FT, R, wrap_angles
 
 P = ModelParams()
 HIDDEN = (12, 6)
@@ -47,7 +47,8 @@ def _reference_momentum(x: np.ndarray) -> float:
     M, m = P.M, P.m
     pc = (M * k["p_body"] + m * k["p_leg"]) / (M + m)
     vc = (M * k["v_body"] + m * k["v_leg"]) / (M + m)
-    h = M * _cross(k["p_body"] - pc, k["v_body"] - vc) + m * _cross(k["p_leg"] - pc, k["v_leg"] - vc)
+    h_body = M * _cross(k["p_body"] - pc, k["v_body"] - vc)
+    h = h_body + m * _cross(k["p_leg"] - pc, k["v_leg"] - vc)
     return h - P.J * x[PHI_DOT] - P.J1 * x[THETA_DOT]
 
 
@@ -105,7 +106,9 @@ def test_momentum_stays_zero_and_the_body_follows_the_shape_relation() -> None:
         h = np.array([_reference_momentum(x) for x in s])
         assert np.abs(h).max() < 1e-6
         ell = s[:, R] - P.r1
-        c = np.array([x[PHI] - shape_angle(a, e, rx, 0) for x, a, e in zip(s, alpha, ell)])
+        c = np.array(
+            [x[PHI] - shape_angle(a, e, rx, 0) for x, a, e in zip(s, alpha, ell, strict=True)]
+        )
         # The relation holds at fixed r; spinning, the leg stretches past its stop by up to
         # 1 cm, which is what is left (the linear form drifts 30 times more).
         assert np.ptp(c) < 0.01
