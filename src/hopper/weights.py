@@ -157,9 +157,11 @@ def save_controller(
 #: Controllers shipped with the package, by command-line name: weight files under
 #: ``hopper/data`` (each with its ``.json`` sidecar holding the training configuration and
 #: scores).  ``learned`` is the best controller found under the ``upright`` criterion
-#: (metric.md §2): a gated pair of MLPs (``configs/ppo_recovery.toml``,
-#: ``docs/results/ppo_recovery/``) whose inner network, acting within 2 rad of upright, is the
-#: upright-hopping policy shipped as ``learned`` before it (``docs/results/ppo_upright_20s/``);
+#: (metric.md §2): the righting reflex of :mod:`hopper.controllers.reflex` in a drop's first
+#: flight, then ``learned-pair`` (``docs/results/righting_reflex/``).  ``learned-pair`` is a
+#: gated pair of MLPs (``configs/ppo_recovery.toml``, ``docs/results/ppo_recovery/``), shipped
+#: as ``learned`` before the reflex, whose inner network, acting within 2 rad of upright, is
+#: the upright-hopping policy shipped as ``learned`` before it (``docs/results/ppo_upright_20s/``);
 #: ``learned-com`` is the PPO policy that was shipped as ``learned`` before the criteria
 #: existed: it keeps the COM up from most drops by spinning its body around the hip, and almost
 #: never ends upright (``docs/results/ppo_h20_seed0/``); ``paper-learned`` is the 9-25-2
@@ -172,6 +174,7 @@ def save_controller(
 #: suite (``docs/results/robust_pair/robustness/``).
 SHIPPED_WEIGHTS: dict[str, str] = {
     "learned": "learned.npz",
+    "learned-pair": "learned_pair.npz",
     "learned-com": "learned_com.npz",
     "paper-learned": "paper_learned.npz",
     "robust": "robust.npz",
