@@ -1,6 +1,6 @@
 """Pin the shipped controllers' outcomes on a fixed subset of the frozen evaluation set.
 
-``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned``,
+``tests/test_pins.py`` re-measures ``raibert``, ``paper-learned``, ``learned``, ``learned-pair``,
 ``learned-com`` and ``robust`` on the same starts and fails when anything differs from
 ``tests/data/controller_pins.json``.  After a change that is meant to alter a controller's
 behaviour (a new shipped ``learned``, a change to the kernel, the MLP, sample-and-hold or the
@@ -26,7 +26,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PIN_FILE = ROOT / "tests" / "data" / "controller_pins.json"
-CONTROLLERS = ("raibert", "paper-learned", "learned", "learned-com", "robust")
+CONTROLLERS = ("raibert", "paper-learned", "learned", "learned-pair", "learned-com", "robust")
 DT = 1e-4
 HORIZON = 5.0
 PRESET = "tedrake"

@@ -26,11 +26,17 @@ from hopper.controllers import (  # noqa: E402
     RaibertController,
     controls,
 )
+from hopper.controllers.reflex import RightingReflex  # noqa: E402
 from hopper.evalset import load_eval_set  # noqa: E402
 from hopper.initial_conditions import drop_states  # noqa: E402
 from hopper.integrate import simulate  # noqa: E402
 from hopper.params import ModelParams  # noqa: E402
-from hopper.weights import load_controller, save_controller, shipped_weights_path  # noqa: E402
+from hopper.weights import (  # noqa: E402
+    load_controller,
+    save_controller,
+    save_weights,
+    shipped_weights_path,
+)
 
 PARAMS = ModelParams().to_array()
 RTOL = 1e-6  # float64 models: relative agreement with the kernel
@@ -70,7 +76,7 @@ def _controllers() -> dict[str, NetworkController | MlpController]:
     mlp_spec = MlpSpec(hidden=(16, 8, 12), u0_range=(-50.0, 80.0), control_period=0.0)
     pair_spec = MlpSpec(hidden=(16, 8), gate=1.2)
     return {
-        "learned": load_controller(shipped_weights_path("learned")),
+        "learned-pair": load_controller(shipped_weights_path("learned-pair")),
         "paper-learned": load_controller(shipped_weights_path("paper-learned")),
         "network-9-7-2": NetworkController(rng.normal(size=net_spec.n_params), spec=net_spec),
         "mlp-9-16-8-12-2": MlpController(
@@ -107,7 +113,7 @@ def test_float64_model_matches_the_kernel(name, tmp_path):
     assert np.ptp(ref[:, 0]) > 0.3 * _ranges(c)[0]
 
 
-@pytest.mark.parametrize("name", ["learned", "paper-learned"])
+@pytest.mark.parametrize("name", ["learned-pair", "paper-learned"])
 def test_float32_model_is_looser(name, tmp_path):
     c = CONTROLLERS[name]
     path, side = export.export_onnx(c, tmp_path / "m32.onnx", dtype="float32")
@@ -123,7 +129,7 @@ def test_float32_model_is_looser(name, tmp_path):
 
 
 def test_angles_are_wrapped_inside_the_graph():
-    c = CONTROLLERS["learned"]
+    c = CONTROLLERS["learned-pair"]
     policy = export.OnnxPolicy(export.onnx_model(c))
     x = random_states(500, seed=2)
     x[:, 2:4] = np.random.default_rng(2).uniform(-math.pi, math.pi, size=(500, 2))
@@ -138,7 +144,7 @@ def test_angles_are_wrapped_inside_the_graph():
 
 
 def test_model_interface_and_sidecar(tmp_path):
-    c = CONTROLLERS["learned"]
+    c = CONTROLLERS["learned-pair"]
     path, side = export.export_onnx(
         c, tmp_path / "learned.onnx", meta={"training": {"algorithm": "PPO"}, "note": 1}
     )
@@ -164,8 +170,8 @@ def test_model_interface_and_sidecar(tmp_path):
 
 
 def test_held_policy_through_onnx_gives_the_kernels_outcomes():
-    """learned (held every 10 ms) driven by its ONNX outputs through HeldControls."""
-    c = CONTROLLERS["learned"]
+    """learned-pair (held every 10 ms) driven by its ONNX outputs through HeldControls."""
+    c = CONTROLLERS["learned-pair"]
     model = ModelParams()
     x0 = load_eval_set(model).states[:24]
     ref = simulate(x0, c, model=model, dt=5e-4, horizon=5.0)
@@ -206,8 +212,8 @@ def test_cli_export(tmp_path, capsys):
     "argv, option",
     [
         (["--controller", "raibert"], "--controller"),
-        (["--controller", "learned", "--format", "tflite"], "--format"),
-        (["--controller", "learned", "--dtype", "float16"], "--dtype"),
+        (["--controller", "learned-pair", "--format", "tflite"], "--format"),
+        (["--controller", "learned-pair", "--dtype", "float16"], "--dtype"),
         (["--controller", "network"], "--controller"),
     ],
 )
@@ -215,6 +221,20 @@ def test_cli_export_errors(argv, option, tmp_path, capsys):
     assert main(["export", *argv, "--out", str(tmp_path / "x.onnx")]) == 2
     err = capsys.readouterr().err
     assert option in err and err.count("\n") == 1
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_a_righting_reflex_is_refused_by_name(tmp_path, capsys):
+    """The reflex's Newton iterations have no graph: refuse, and say what can be exported."""
+    reflexed = load_controller(shipped_weights_path("learned-pair"))
+    spec = replace(reflexed.spec, reflex=RightingReflex())
+    with pytest.raises(ValueError, match=r"righting reflex.*learned-pair"):
+        export.onnx_model(MlpController(reflexed.weights[0], spec=spec))
+    weights = tmp_path / "reflexed.npz"
+    save_weights(weights, reflexed.weights[0], spec)
+    assert main(["export", "--weights", str(weights), "--out", str(tmp_path / "x.onnx")]) == 2
+    err = capsys.readouterr().err
+    assert "righting reflex" in err and err.count("\n") == 1
     assert not (tmp_path / "x.onnx").exists()
 
 

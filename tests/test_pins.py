@@ -51,11 +51,13 @@ def test_pin_file_describes_the_script_settings(pins: dict[str, Any]) -> None:
     assert (
         set(pins["controllers"])
         == set(s.CONTROLLERS)
-        == {"raibert", "paper-learned", "learned", "learned-com", "robust"}
+        == {"raibert", "paper-learned", "learned", "learned-pair", "learned-com", "robust"}
     )
 
 
-@pytest.mark.parametrize("name", ["raibert", "paper-learned", "learned", "learned-com", "robust"])
+@pytest.mark.parametrize(
+    "name", ["raibert", "paper-learned", "learned", "learned-pair", "learned-com", "robust"]
+)
 def test_shipped_controller_matches_its_pin(pins: dict[str, Any], name: str) -> None:
     pin = pins["controllers"][name]
     got = _script().measure(name)

@@ -114,10 +114,15 @@ def onnx_model(
     Raises ``ValueError`` for a controller without weights, a bad row or dtype, and
     ``ImportError`` (naming the extra) without the ``onnx`` package.
     """
+    if isinstance(controller, MlpController) and controller.spec.reflex is not None:
+        raise ValueError(
+            f"controller {controller.name!r} starts with a righting reflex, which has no ONNX "
+            "graph here; export its networks alone (learned-pair for learned)"
+        )
     if not exportable(controller):
         raise ValueError(
             f"controller {controller.name!r} has no weights to export; allowed: a network or "
-            "MLP controller (network, learned, paper-learned or a weights file)"
+            "MLP controller (network, learned-pair, paper-learned or a weights file)"
         )
     assert isinstance(controller, NetworkController | MlpController)
     if dtype not in DTYPES:

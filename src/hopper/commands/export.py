@@ -77,11 +77,17 @@ def run(args: argparse.Namespace) -> int:
     if args.controller is None and args.weights is None:
         raise CLIError("--controller", "(none)", "name a controller or give --weights FILE")
     nc = named_controller(args.controller, args.weights)
+    if isinstance(nc.controller, MlpController) and nc.controller.spec.reflex is not None:
+        raise CLIError(
+            "--controller", args.controller or args.weights,
+            "starts with a righting reflex, which has no ONNX graph; export its networks "
+            "alone (learned-pair for learned)",
+        )  # fmt: skip
     if not export.exportable(nc.controller):
         raise CLIError(
             "--controller", args.controller,
-            "has no weights to export; allowed: network (with --weights FILE), learned, "
-            "paper-learned",
+            "has no weights to export; allowed: network (with --weights FILE), learned-pair, "
+            "learned-com, paper-learned, robust",
         )  # fmt: skip
     assert isinstance(nc.controller, NetworkController | MlpController)
     meta: dict[str, Any] = {}
