@@ -86,6 +86,8 @@ def test_the_same_seed_trains_the_same_policy(tmp_path: Path) -> None:
         ({"schedule": {"method": "ppo"}, "eval": {"rtol": 0.0}}, "eval.rtol"),
         ({"schedule": {"method": "ppo"}, "line_search": {}}, "line_search"),
         ({"schedule": {"method": "ppo"}, "run": {"workers": 2}}, "run.workers"),
+        ({"schedule": {"method": "ppo"}, "export": {"reflex": "yes"}}, "export.reflex"),
+        ({"schedule": {"method": "ppo"}, "export": {"reflexes": True}}, "export.reflexes"),
     ],
 )
 def test_bad_ppo_configuration_names_the_key(data: dict, key: str) -> None:
@@ -99,6 +101,32 @@ def test_bad_ppo_setting_on_the_command_line_exits_2(tmp_path: Path, capsys) -> 
     assert main([*args, "--set", "ppo.terminate_on=body"]) == 2
     assert "terminate_on" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_export_reflex_puts_the_reflex_in_front_of_the_same_networks(tmp_path: Path) -> None:
+    """``[export] reflex = true``: the same training (the same networks, bit for bit), exported
+    with the righting reflex in front; the report measures that controller, so its figures are
+    those of a direct evaluation of ``best.npz`` and differ from the plain run's."""
+    from hopper.analysis.ros import evaluate_controller
+    from hopper.evalset import first_frozen_starts
+
+    plain, reflexed = tmp_path / "plain", tmp_path / "reflexed"
+    base = ["train", "--config", SMOKE, "--set", "eval.n=40", "--set", "eval.horizons=[2.0]"]
+    assert main([*base, "--out", str(plain)]) == 0
+    assert main([*base, "--out", str(reflexed), "--set", "export.reflex=true"]) == 0
+    a, b = load_controller(plain / "best.npz"), load_controller(reflexed / "best.npz")
+    assert a.weights.tobytes() == b.weights.tobytes()
+    assert a.spec.reflex is None and b.spec.reflex is not None
+    config = json.loads((reflexed / "config.json").read_text())["config"]
+    assert config["export"] == {"reflex": True}
+    assert "export" not in json.loads((plain / "config.json").read_text())["config"]
+    report = json.loads((reflexed / "report.json").read_text())
+    ev = evaluate_controller(b, first_frozen_starts(40).states, horizons=(2.0,),
+                             criterion="upright", dt=report["eval"]["dt"])  # fmt: skip
+    assert report["results"]["learned"]["rmst"] == pytest.approx(ev.summary()["rmst"], abs=0)
+    plain_report = json.loads((plain / "report.json").read_text())
+    assert plain_report["results"]["learned"]["rmst"] != report["results"]["learned"]["rmst"]
+    assert "righting reflex" in (reflexed / "report.md").read_text()
 
 
 def test_the_shipped_ppo_configuration_is_valid() -> None:

@@ -199,7 +199,14 @@ def _write_report(
             f"Method **{s.method}**, budget **{s.budget}**, seed {s.seed}. The trained "
             + (
                 "controller is PPO's policy, started from a behaviour clone of Raibert's "
-                "equations (paper §5.1) and trained in the stages of its configuration; "
+                "equations (paper §5.1) and trained in the stages of its configuration"
+                + (
+                    ", with the righting reflex of the first flight in front of its networks "
+                    '(`[export] reflex`, README section "The righting reflex"; the networks '
+                    "are trained without it); "
+                    if train_info.get("config", {}).get("export", {}).get("reflex")
+                    else "; "
+                )
                 if s.method == "ppo"
                 else "network starts from its imitation of Raibert's equations (paper §5.1); "
             )

@@ -32,7 +32,9 @@ The TOML sections: ``[schedule] method = "ppo"``; ``[run]`` (``seed``, ``checkpo
 ``[ppo]`` (every field of :class:`hopper.rl.ppo.PPOSettings` but the seed); ``[[stages]]``
 (optional: per stage, changes to ``[ppo]``; ``--set stages.K.key=value`` changes stage K,
 counted from 1); ``[eval]`` (``n``,
-``horizons``, ``dt``, ``success``); ``[select]`` (:class:`SelectSettings`).  Nothing here
+``horizons``, ``dt``, ``success``); ``[select]`` (:class:`SelectSettings`); ``[export]``
+(:class:`ExportSettings`: ``reflex = true`` puts the righting reflex in front of the exported
+networks).  Nothing here
 prints; :func:`run_ppo` reports through its ``log`` callback.
 """
 
@@ -55,6 +57,7 @@ from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
 __all__ = [
+    "ExportSettings",
     "PPORunConfig",
     "has_checkpoint",
     "is_ppo_config",
@@ -64,7 +67,7 @@ __all__ = [
 ]
 
 CHECKPOINT_DIR = "checkpoint"
-_SECTIONS = ("schedule", "run", "ppo", "stages", "eval", "select")
+_SECTIONS = ("schedule", "run", "ppo", "stages", "eval", "select", "export")
 #: Settings a stage may not change: the seed is the run's, a later stage starts from the one
 #: before it.
 STAGE_FIXED = ("seed", "warm_start")
@@ -157,6 +160,36 @@ class SelectSettings:
 
 
 @dataclass(frozen=True)
+class ExportSettings:
+    """What is put around the trained networks in the exported controller (``best.npz``).
+
+    ``reflex``: the righting reflex of :mod:`hopper.controllers.reflex` (at its default
+    settings) acts first in a drop's first flight, the networks everywhere else (README,
+    section "The righting reflex").  The networks are trained without it (the environment's
+    episodes are not changed); the checkpoint selection and the final report measure the
+    controller as exported, reflex included.
+    """
+
+    reflex: bool = field(
+        default=False, metadata={"doc": "put the righting reflex in front of the networks"}
+    )
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.reflex, bool):
+            raise ConfigError("export.reflex", self.reflex, "true or false")
+
+    def apply(self, controller: Any) -> Any:
+        """``controller`` (an :class:`hopper.controllers.MlpController`) as exported."""
+        if not self.reflex:
+            return controller
+        from hopper.controllers import MlpController
+        from hopper.controllers.reflex import RightingReflex
+
+        spec = dataclasses.replace(controller.spec, reflex=RightingReflex())
+        return MlpController(controller.weights[0], spec=spec)
+
+
+@dataclass(frozen=True)
 class PPORunConfig:
     """A resolved PPO training configuration."""
 
@@ -164,6 +197,7 @@ class PPORunConfig:
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint_seconds: float = field(default=60.0, metadata={"unit": "s"})
     select: SelectSettings = field(default_factory=SelectSettings)
+    export: ExportSettings = field(default_factory=ExportSettings)
     stages: tuple[tuple[tuple[str, Any], ...], ...] = field(
         default=(),
         metadata={"doc": "per stage, changes to ppo (empty: one stage, ppo itself); stage k > 1 "
@@ -184,6 +218,8 @@ class PPORunConfig:
             "select": dataclasses.asdict(self.select),
             # Only when staged, so that the records of one-stage runs keep their keys.
             **({"stages": [dict(c) for c in self.stages]} if self.stages else {}),
+            # Only when it changes the export, for the same reason.
+            **({"export": dataclasses.asdict(self.export)} if self.export.reflex else {}),
         }
 
     def changed_keys(self, other: PPORunConfig) -> list[str]:
@@ -272,9 +308,14 @@ def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
     for k in sel:
         if k not in sel_known:
             raise ConfigError(f"select.{k}", sel[k], f"select keys: {', '.join(sorted(sel_known))}")
+    exp = dict(data.get("export", {}))
+    exp_known = {f.name for f in dataclasses.fields(ExportSettings)}
+    for k in exp:
+        if k not in exp_known:
+            raise ConfigError(f"export.{k}", exp[k], f"export keys: {', '.join(sorted(exp_known))}")
     return PPORunConfig(
         ppo=settings, eval=EvalSettings(**ev), checkpoint_seconds=float(cps),
-        select=SelectSettings(**sel), stages=stages,
+        select=SelectSettings(**sel), export=ExportSettings(**exp), stages=stages,
     )  # fmt: skip
 
 
@@ -374,10 +415,15 @@ def run_ppo(
     if staged:
         record = {**record, "stages": [_short(r) for r in records]}
     save_run(out, model, record)
-    controller = export_controller(model, record)
+    controller = cfg.export.apply(export_controller(model, record))
     from hopper.weights import save_controller
 
     extra: dict[str, Any] = {"training": _short(record)}
+    if cfg.export.reflex:
+        extra["export"] = {
+            "reflex": "the righting reflex of hopper.controllers.reflex (default settings) in "
+            "front of the trained networks, which were trained without it"
+        }
     if picker is not None:
         final_score = picker.score(controller)
         say(f"select: final policy {100 * final_score:.1f}%; best {100 * picker.best:.1f}% "
@@ -484,6 +530,7 @@ class _Picker:
         from hopper.initial_conditions import sample_starts
 
         self.cfg = cfg.select
+        self.export = cfg.export
         self.model, self.world = cfg.ppo.plant_and_world()
         _, _, self.starts = sample_starts(
             self.cfg.n, np.random.default_rng(self.cfg.seed), self.model
@@ -509,7 +556,7 @@ class _Picker:
         from hopper.weights import save_controller
 
         sim = float(record["curve"][-1]["simulated_s"])
-        controller = export_controller(model, record)
+        controller = self.export.apply(export_controller(model, record))
         ros = self.score(controller)
         # The stage's wall time at the checkpoint too: validation ROS against wall time.
         self.points.append(
@@ -630,6 +677,11 @@ def _markdown(r: dict[str, Any]) -> str:
         + (" (resumed from a checkpoint)" if tr.get("resumed") else "")
         + ".",
         f"- warm start: {(tr.get('stages') or [tr])[0].get('warm_start', {}).get('kind', 'none')}.",
+        *(
+            ["- exported with the righting reflex in front of the networks ([export] reflex)."]
+            if r["config"].get("export", {}).get("reflex")
+            else []
+        ),
         *(
             [
                 f"- {len(tr['stages'])} stages: "
