@@ -195,6 +195,81 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
     assert read_json(d / "report.json")["headline"]["raibert"]["n"] == 30
 
 
+# --------------------------------------------------------------------------- references
+
+
+def _fresh_measuring_copy(smoke_run: Path, d: Path) -> None:
+    """``smoke_run`` copied to ``d`` with its measurements and report removed (training kept)."""
+    import shutil
+
+    shutil.copytree(smoke_run, d)
+    shutil.rmtree(d / "evaluation")
+    for stamp in (d / "steps").glob("*.json"):
+        if stamp.name.split("-")[0] in ("evaluate", "dtcheck", "strobe", "pictures", "report"):
+            stamp.unlink()
+
+
+def test_reference_evaluations_are_used_only_when_a_sample_gives_the_same_bits(
+    smoke_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:  # fmt: skip
+    """A run with references gives the same files as one without; a reference whose sampled
+    starts do not re-simulate to its bits is not used (the step measures in full, and says so);
+    ``--fresh-references`` never uses one; the trained controller never has one."""
+    from hopper.reproduce import references
+
+    refs = tmp_path / "refs"
+    written = references.write_references(smoke_run, refs)
+    assert sorted(p.name.split("-")[0] + "-" + p.name.split("-")[1] for p in written) == [
+        "dtcheck-learned", "dtcheck-raibert", "evaluate-learned", "evaluate-raibert",
+    ]  # fmt: skip
+    index = read_json(refs / "index.json")
+    assert set(index["files"]) == {p.name for p in written}
+    monkeypatch.setattr(references, "REFERENCE_DIR", refs)
+
+    d = tmp_path / "with_refs"
+    _fresh_measuring_copy(smoke_run, d)
+    code, _, _ = _run(capsys, "--budget", "smoke", "--out", str(d), "--workers", "1")
+    assert code == 0
+    for name in ("raibert", "learned", "trained", "raibert_dt_half", "learned_dt_half"):
+        a = read_npz(smoke_run / "evaluation" / f"{name}.npz")
+        b = read_npz(d / "evaluation" / f"{name}.npz")
+        for key in a:
+            if key != "meta":
+                assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key
+    steps = ("evaluate-raibert", "evaluate-learned", "dtcheck-learned", "evaluate-trained")
+    info = {n: read_json(d / "steps" / f"{n}.json")["info"] for n in steps}
+    for n in ("evaluate-raibert", "evaluate-learned", "dtcheck-learned"):
+        assert info[n]["reference"]["verified"], n
+        assert info[n]["reference"]["starts_resimulated"] >= 1
+    assert "reference" not in info["evaluate-trained"]
+    assert "starts verified" in (d / "report.md").read_text()
+    assert (
+        read_json(d / "report.json")["headline"] == read_json(smoke_run / "report.json")["headline"]
+    )
+
+    # A reference whose first start's fall time is off by one ulp is refused, and measured.
+    ref = next(p for p in written if p.name.startswith("evaluate-raibert"))
+    z = dict(read_npz(ref))
+    z["t_fall"] = z["t_fall"].copy()
+    z["t_fall"][0] = np.nextafter(z["t_fall"][0], np.inf)
+    np.savez(ref, **z)
+    d2 = tmp_path / "bad_ref"
+    _fresh_measuring_copy(smoke_run, d2)
+    assert _run(capsys, "--budget", "smoke", "--out", str(d2), "--workers", "1")[0] == 0
+    rec = read_json(d2 / "steps" / "evaluate-raibert.json")["info"]["reference"]
+    assert not rec["verified"] and rec["mismatched"] == ["t_fall"]
+    good = read_npz(smoke_run / "evaluation" / "raibert.npz")["t_fall"]
+    assert np.array_equal(read_npz(d2 / "evaluation" / "raibert.npz")["t_fall"], good)
+    assert "reference did not verify: t_fall" in (d2 / "report.md").read_text()
+
+    d3 = tmp_path / "fresh"
+    _fresh_measuring_copy(smoke_run, d3)
+    args = ("--budget", "smoke", "--out", str(d3), "--workers", "1", "--fresh-references")
+    assert _run(capsys, *args)[0] == 0
+    assert "reference" not in read_json(d3 / "steps" / "evaluate-learned.json")["info"]
+
+
 # --------------------------------------------------------------------------- the integrator
 
 #: What each step's configuration held before the integrator was a setting: a default (RK4)

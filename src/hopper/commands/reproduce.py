@@ -142,6 +142,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                 "configurations have no such key and keep 0.05)"
             )
     add_disturbance_options(p, supported=False)
+    p.add_argument(
+        "--fresh-references", action="store_true",
+        help="measure Raibert's controller and learned in full instead of taking the package's "
+        "reference evaluations (used only where a re-simulated sample of their starts gives "
+        "the same bits)",
+    )  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=run)
 
@@ -174,6 +180,7 @@ def _settings(args: argparse.Namespace) -> Any:
         n_eval=args.n_eval,
         workers=args.workers,
         success=args.success,
+        references=not args.fresh_references,
         **integrator,
     )
 

@@ -172,6 +172,10 @@ class ReproduceSettings:
         too; max_step : its largest step [s] in the measuring steps (the training
         configurations have no such key: their adaptive steps keep the default bound).  All
         three None under ``rk4``.
+    references : take the evaluations of Raibert's controller and of ``learned`` (fixed
+        weights) from the package's reference files where one matches a step's configuration,
+        after re-simulating a sample of its starts to the same bits
+        (:mod:`hopper.reproduce.references`); False measures them in full.  Changes no result.
     """
 
     method: str = "ppo"
@@ -184,6 +188,7 @@ class ReproduceSettings:
     rtol: float | None = None
     atol: float | None = None
     max_step: float | None = None
+    references: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -235,4 +240,7 @@ class ReproduceSettings:
             if k not in ("integrator", *ADAPTIVE_OPTIONS)
         }
         d.update(integrator_key(self.simulate_options))
+        # Changes no result: kept out of the records (and the report step's hash) at its default.
+        if self.references:
+            del d["references"]
         return d

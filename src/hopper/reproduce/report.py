@@ -184,7 +184,11 @@ def _write_report(
     start = {k: strobe[k] for k in ("index", "rule", "body_angle", "hip_angle")}
     commands = _commands(ctx, start, subset)
     steps = {
-        r["step"]: {"wall_s": r["wall_s"], "skipped_this_time": r["skipped"]}
+        r["step"]: {
+            "wall_s": r["wall_s"],
+            "skipped_this_time": r["skipped"],
+            **({"reference": r["info"]["reference"]} if "reference" in r.get("info", {}) else {}),
+        }
         for r in ctx.runner.log
     }
     headline = {nc.label: evals[nc.label].summary() for nc in named}
@@ -340,11 +344,18 @@ def _write_report(
     )
     b.append(Block("code", "\n".join(f"# {k}\n{v}" for k, v in commands.items())))
     b.append(Block("heading", "Steps"))
-    srow = tuple(
-        (name, f"{v['wall_s']:.1f}", "reused" if v["skipped_this_time"] else "computed")
-        for name, v in steps.items()
-    )
+    srow = tuple((name, f"{v['wall_s']:.1f}", _how_computed(v)) for name, v in steps.items())
     b.append(Block("table", header=("step", "wall time [s]", "this run"), rows=srow))
+    if any(v.get("reference", {}).get("verified") for v in steps.values()):
+        b.append(
+            Block(
+                "para",
+                "Reference: the controller's weights are fixed, so the step took the "
+                "package's reference evaluation of the same configuration after "
+                "re-simulating every 50th start to the same bits "
+                "(`hopper.reproduce.references`; `--fresh-references` measures in full).",
+            )
+        )
     prov = provenance()
     b.append(
         Block(
@@ -384,3 +395,15 @@ def _starts_title(starts: StartSet) -> str:
         f"{sub}the frozen evaluation set v{src.get('version')} (10,000 starts, file SHA-256 "
         f"`{str(src.get('sha256'))[:12]}…`)"
     )
+
+
+def _how_computed(step: dict[str, Any]) -> str:
+    """The steps table's "this run" cell."""
+    if step["skipped_this_time"]:
+        return "reused"
+    ref = step.get("reference")
+    if ref is None:
+        return "computed"
+    if ref["verified"]:
+        return f"reference, {ref['starts_resimulated']} starts verified"
+    return f"computed (reference did not verify: {', '.join(ref['mismatched'])})"

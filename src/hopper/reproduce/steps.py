@@ -28,7 +28,8 @@ from hopper.io import file_sha256, read_json, read_npz, report_path, write_npz
 from hopper.params import ModelParams
 from hopper.reproduce.budgets import LABELS, LEARNED, RAIBERT, TRAINED, Budget, ReproduceSettings
 from hopper.reproduce.evaluations import load_evaluation, save_evaluation
-from hopper.runner import StepRunner
+from hopper.reproduce.references import VERIFY_STRIDE, reference_path, verify_reference
+from hopper.runner import StepRunner, config_key
 from hopper.starts import StartSet
 
 __all__ = [
@@ -138,15 +139,19 @@ def step_evaluate(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
         **_integrator_key(ctx),
     }
 
+    kw = {
+        "model": ctx.model, "dt": plan.eval_dt, "horizons": plan.horizons,
+        "threads": ctx.settings.workers, "criterion": ctx.settings.success,
+        **ctx.settings.simulate_options,
+    }  # fmt: skip
+
     def fn() -> dict[str, Any]:
-        ev = evaluate_controller(
-            nc.controller, starts.states, model=ctx.model, dt=plan.eval_dt,
-            horizons=plan.horizons, threads=ctx.settings.workers,
-            progress=ctx.runner.advance, criterion=ctx.settings.success,
-            **ctx.settings.simulate_options,
-        )  # fmt: skip
+        found = _from_reference(ctx, nc, f"evaluate-{nc.label}", config, path, starts.states, kw)
+        if found is not None and found["reference"]["verified"]:
+            return found
+        ev = evaluate_controller(nc.controller, starts.states, progress=ctx.runner.advance, **kw)
         save_evaluation(ctx.out / path, ev)
-        return {"summary": ev.summary(), "wall_s": ev.wall_time}
+        return {"summary": ev.summary(), "wall_s": ev.wall_time, **(found or {})}
 
     return ctx.runner.run(
         f"evaluate-{nc.label}",
@@ -175,14 +180,23 @@ def step_dt_check(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
         **integrator_key(check),
     }
 
+    kw = {
+        "model": ctx.model, "dt": dt, "horizons": (T,), "threads": ctx.settings.workers,
+        "criterion": ctx.settings.success, **check,
+    }  # fmt: skip
+
     def fn() -> dict[str, Any]:
+        info = {"n": m, "horizon": T, "dt": dt, **integrator_key(check)}
+        step = f"dtcheck-{nc.label}"
+        found = _from_reference(ctx, nc, step, config, path, starts.states[:m], kw)
+        if found is not None and found["reference"]["verified"]:
+            return {**info, "wall_s": found["wall_s"], "reference": found["reference"]}
         ev = evaluate_controller(
-            nc.controller, starts.states[:m], model=ctx.model, dt=dt,
-            horizons=(T,), threads=ctx.settings.workers, progress=ctx.runner.advance,
-            criterion=ctx.settings.success, **check,
-        )  # fmt: skip
+            nc.controller, starts.states[:m], progress=ctx.runner.advance, **kw
+        )
         save_evaluation(ctx.out / path, ev)
-        return {"n": m, "horizon": T, "dt": dt, "wall_s": ev.wall_time, **integrator_key(check)}
+        tried = {"reference": found["reference"]} if found else {}
+        return {**info, "wall_s": ev.wall_time, **tried}
 
     return ctx.runner.run(
         f"dtcheck-{nc.label}",
@@ -192,6 +206,41 @@ def step_dt_check(ctx: Context, nc: Named, starts: StartSet) -> dict[str, Any]:
         fn,
         total=m,
     )
+
+
+def _from_reference(
+    ctx: Context,
+    nc: Named,
+    step: str,
+    config: dict[str, Any],
+    path: str,
+    states: np.ndarray,
+    kw: dict[str, Any],
+) -> dict[str, Any] | None:
+    """The shipped reference evaluation of ``step`` written to ``path``, if there is one for
+    ``config`` and a sample of its starts re-simulates to the same bits
+    (:mod:`hopper.reproduce.references`); the step's info then says so.  None when there is
+    no reference to try (a trained controller, ``references=False``, no file); with
+    ``["reference"]["verified"]`` False when the sample did not match (nothing written)."""
+    import shutil
+
+    if nc.label == TRAINED or not ctx.settings.references:
+        return None
+    file = reference_path(step, config_key(config))
+    if file is None:
+        return None
+    reference = load_evaluation(file)
+    if reference.t_fall.shape[0] != states.shape[0]:
+        return None
+    rows = np.arange(0, states.shape[0], VERIFY_STRIDE)
+    fresh = evaluate_controller(nc.controller, states[rows], **kw)
+    check = verify_reference(reference, fresh, rows)
+    record = {"file": file.name, "measured_wall_s": reference.wall_time, **check.to_dict()}
+    if not check.ok:
+        return {"reference": record}
+    shutil.copyfile(file, ctx.out / path)
+    ctx.runner.advance(int(states.shape[0]))
+    return {"summary": reference.summary(), "wall_s": fresh.wall_time, "reference": record}
 
 
 def step_map(ctx: Context, nc: Named) -> dict[str, Any]:
