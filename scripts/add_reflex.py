@@ -21,8 +21,7 @@ import sys
 
 from hopper.controllers import MlpSpec
 from hopper.controllers.reflex import RightingReflex
-from hopper.io import file_sha256
-from hopper.weights import load_any_weights, save_weights
+from hopper.weights import load_any_weights, save_derived_weights
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,15 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     if not isinstance(spec, MlpSpec):
         print(f"add_reflex: source {args.source}: not an MLP controller", file=sys.stderr)
         return 2
-    extra = {k: v for k, v in meta.items() if k not in ("format", "network", "model", "provenance")}
-    extra["reflex_added"] = {
-        "from": f"{args.source} (the same weights; SHA-256 {file_sha256(args.source)})",
-        "what": "the righting reflex of hopper.controllers.reflex acts first in a drop's "
-        "first flight; the networks act everywhere else",
+    note = {
+        "what": "the same weights; the righting reflex of hopper.controllers.reflex acts first "
+        "in a drop's first flight; the networks act everywhere else"
     }
-    path = save_weights(
-        args.out, w, dataclasses.replace(spec, reflex=reflex), model=meta.get("model"), extra=extra
-    )
+    path = save_derived_weights(
+        args.out, args.source, w, dataclasses.replace(spec, reflex=reflex), meta,
+        note_key="reflex_added", note=note,
+    )  # fmt: skip
     print(f"wrote {path} and its .json sidecar")
     return 0
 

@@ -26,8 +26,7 @@ import numpy as np
 
 from hopper.controllers import MlpSpec
 from hopper.controllers.mlp import reflected_network
-from hopper.io import file_sha256
-from hopper.weights import load_any_weights, save_weights
+from hopper.weights import load_any_weights, save_derived_weights
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,16 +55,15 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"mirror_pair: source {args.source}: {exc}", file=sys.stderr)
             return 2
-    extra = {k: v for k, v in meta.items() if k not in ("format", "network", "model", "provenance")}
-    extra["mirror"] = {
-        "from": f"{args.source} (the same weights; SHA-256 {file_sha256(args.source)})",
-        "what": "the outer network acts on the reflected state where wrap(phi) < -gate "
-        "(hopper.controllers.mlp, 'Mirror')",
+    note = {
+        "what": "the same weights; the outer network acts on the reflected state where "
+        "wrap(phi) < -gate (hopper.controllers.mlp, 'Mirror')",
         "copy_side": args.copy_side,
     }
-    path = save_weights(
-        args.out, w, dataclasses.replace(spec, mirror=True), model=meta.get("model"), extra=extra
-    )
+    path = save_derived_weights(
+        args.out, args.source, w, dataclasses.replace(spec, mirror=True), meta,
+        note_key="mirror", note=note,
+    )  # fmt: skip
     print(f"wrote {path} and its .json sidecar")
     return 0
 

@@ -185,3 +185,29 @@ def test_command_line_accepts_weights_and_reports_bad_files(
     err = capsys.readouterr().err
     assert "--weights" in err and "a weights file is a .npz archive" in err
     assert "allow_pickle" not in err and "Traceback" not in err
+
+
+def test_a_derived_weight_file_keeps_the_record_and_says_where_it_came_from(
+    tmp_path: Path,
+) -> None:
+    """``save_derived_weights``: the source's training record is kept, the new specification
+    written, and the note names the source by path and hash (scripts/add_reflex.py,
+    scripts/mirror_pair.py)."""
+    import dataclasses
+
+    from hopper.controllers.reflex import RightingReflex
+    from hopper.io import file_sha256
+    from hopper.weights import load_any_weights, save_derived_weights, shipped_weights_path
+
+    source = shipped_weights_path("learned-pair")
+    w, spec, meta = load_any_weights(source)
+    out = save_derived_weights(
+        tmp_path / "derived.npz", source, w, dataclasses.replace(spec, reflex=RightingReflex()),
+        meta, note_key="reflex_added", note={"what": "a test"},
+    )  # fmt: skip
+    w2, spec2, meta2 = load_any_weights(out)
+    assert np.array_equal(w, w2) and spec2.reflex == RightingReflex()
+    assert meta2["reflex_added"]["what"] == "a test"
+    assert file_sha256(source) in meta2["reflex_added"]["from"]
+    for key in set(meta) - {"format", "network", "provenance"}:
+        assert meta2[key] == meta[key], key

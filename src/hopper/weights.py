@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from hopper.controllers import MlpController, MlpSpec, NetworkController, NetworkSpec
-from hopper.io import atomic_path, provenance, to_json, write_json
+from hopper.io import atomic_path, file_sha256, provenance, to_json, write_json
 
 #: What a weights file must be, for error messages.
 WEIGHTS_FILE_FORMAT = (
@@ -60,6 +60,24 @@ def save_weights(
         np.savez(fh, weights=w, meta=np.array(to_json(meta, indent=None)))
     write_json(target.with_suffix(".json"), meta)
     return target
+
+
+def save_derived_weights(
+    path: str | os.PathLike[str],
+    source: str | os.PathLike[str],
+    weights: np.ndarray,
+    spec: NetworkSpec | MlpSpec,
+    meta: dict[str, Any],
+    *,
+    note_key: str,
+    note: dict[str, Any],
+) -> Path:
+    """Write a weight file made from the file ``source`` (its ``meta`` as read by
+    :func:`load_any_weights`): the source's training record kept, and under ``note_key`` where
+    it came from (path and SHA-256) and ``note`` (what changed)."""
+    extra = {k: v for k, v in meta.items() if k not in ("format", "network", "model", "provenance")}
+    extra[note_key] = {"from": f"{source} (SHA-256 {file_sha256(source)})", **note}
+    return save_weights(path, weights, spec, model=meta.get("model"), extra=extra)
 
 
 def load_weights(path: str | os.PathLike[str]) -> tuple[np.ndarray, NetworkSpec, dict[str, Any]]:
