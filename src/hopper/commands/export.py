@@ -81,13 +81,14 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(
             "--controller", args.controller or args.weights,
             "starts with a righting reflex, which has no ONNX graph; export its networks "
-            "alone (learned-pair for learned)",
+            "alone (learned-pair for learned; --controller network --weights "
+            "docs/results/robust_pair/robust.npz for robust)",
         )  # fmt: skip
     if not export.exportable(nc.controller):
         raise CLIError(
             "--controller", args.controller,
             "has no weights to export; allowed: network (with --weights FILE), learned-pair, "
-            "learned-com, paper-learned, robust",
+            "learned-com, paper-learned",
         )  # fmt: skip
     assert isinstance(nc.controller, NetworkController | MlpController)
     meta: dict[str, Any] = {}
