@@ -129,6 +129,34 @@ def test_export_reflex_puts_the_reflex_in_front_of_the_same_networks(tmp_path: P
     assert "righting reflex" in (reflexed / "report.md").read_text()
 
 
+def test_ppo_reflex_trains_behind_the_reflex_and_exports_it(tmp_path: Path) -> None:
+    """``ppo.reflex``: in training the reflex drives the drops beyond its engage angle in their
+    first flight (``ReflexActs``: the kernel's reflex actions), those steps are masked, and the
+    exported controller has the reflex in front of the actor."""
+    import numpy as np
+
+    from hopper.controllers.mlp import mlp_actions_numpy
+    from hopper.initial_conditions import drop_states
+    from hopper.rl.ppo import PPOSettings
+
+    acts = PPOSettings.smoke(reflex=True).inner_controller()
+    states = drop_states(np.array([0.3, 2.5, -2.8]), np.array([0.2, -0.4, 0.5]))
+    inside = acts.inside(states)
+    assert inside.tolist() == [False, True, True]
+    full = mlp_actions_numpy(states, np.zeros(acts.spec.n_params), acts.spec)
+    assert np.array_equal(acts.actions(states)[inside], full[inside])
+    out = tmp_path / "run"
+    assert main(["train", "--config", SMOKE, "--out", str(out), "--set", "ppo.reflex=true",
+                 "--set", "eval.n=4"]) == 0  # fmt: skip
+    controller = load_controller(out / "best.npz")
+    assert controller.spec.reflex is not None and not controller.spec.gated
+    training = json.loads((out / "training.json").read_text())
+    assert "reflex" in training and "gated" not in training
+    gated = {"reflex": True, "gate": 2.0, "inner": "learned-pair"}
+    with pytest.raises(ConfigError):
+        ppo_config_from_dict({"schedule": {"method": "ppo"}, "ppo": gated})
+
+
 def test_the_shipped_ppo_configuration_is_valid() -> None:
     from hopper.config import read_toml
 

@@ -61,7 +61,7 @@ from hopper.controllers.network import (
 )
 from hopper.controllers.ranges import action_to_control, actions_to_controls
 from hopper.controllers.reflex import N_REFLEX, RightingReflex, reflex_engaged, reflex_torque
-from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
+from hopper.state import MIRROR_SIGNS, N_STATE, PHI, THETA, wrap_angle, wrap_angles
 
 #: Index in the packed specification of the number of hidden layers (then the sizes).
 NS_MLP_LAYERS = N_NETSPEC
@@ -307,19 +307,34 @@ def mlp_actions_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
     return _with_reflex(x, np.where((np.abs(wrapped) <= spec.gate)[..., None], out[0], outer), spec)
 
 
-def _with_reflex(x: np.ndarray, actions: np.ndarray, spec: MlpSpec) -> np.ndarray:
-    """``actions`` (..., 2), with the reflex's where it is engaged (the kernel's functions, one
-    state at a time: the reflex has no second, NumPy, form)."""
+def reflex_actions_numpy(states: np.ndarray, spec: MlpSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Where the righting reflex of ``spec`` acts at ``states`` (n, 12), and its actions.
+
+    Returns ``(engaged (n,) bool, actions (n, 2))`` in ``[-1, 1]`` (NaN where not engaged),
+    from the kernel's functions one state at a time (the reflex has no second, NumPy, form).
+    """
     if spec.reflex is None:
-        return actions
+        raise ValueError("the specification has no reflex")
     packed = spec.to_array()
     o = packed.shape[0] - N_REFLEX
-    flat_x = x.reshape(-1, x.shape[-1])
-    flat_a = actions.reshape(-1, 2).copy()
-    for i in range(flat_x.shape[0]):
-        a = _reflex_action(np.ascontiguousarray(flat_x[i]), packed, o)
+    x = np.asarray(states, dtype=np.float64).reshape(-1, N_STATE)
+    engaged = np.zeros(x.shape[0], dtype=np.bool_)
+    actions = np.full((x.shape[0], 2), np.nan)
+    for i in range(x.shape[0]):
+        a = _reflex_action(np.ascontiguousarray(x[i]), packed, o)
         if a is not None:
-            flat_a[i] = a
+            engaged[i] = True
+            actions[i] = a
+    return engaged, actions
+
+
+def _with_reflex(x: np.ndarray, actions: np.ndarray, spec: MlpSpec) -> np.ndarray:
+    """``actions`` (..., 2), with the reflex's where it is engaged."""
+    if spec.reflex is None:
+        return actions
+    engaged, reflexed = reflex_actions_numpy(x.reshape(-1, x.shape[-1]), spec)
+    flat_a = actions.reshape(-1, 2).copy()
+    flat_a[engaged] = reflexed[engaged]
     return flat_a.reshape(actions.shape)
 
 

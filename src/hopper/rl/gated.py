@@ -25,13 +25,14 @@ from typing import Any
 
 import numpy as np
 
-from hopper.controllers import MlpController, NetworkSpec
-from hopper.controllers.mlp import mlp_actions_numpy
+from hopper.controllers import MlpController, MlpSpec, NetworkSpec
+from hopper.controllers.mlp import mlp_actions_numpy, reflex_actions_numpy
 from hopper.controllers.network import INPUT_MIRROR_SIGNS, INPUT_STATE_INDEX
 from hopper.state import PHI, wrap_angles
 
 __all__ = [
     "InnerController",
+    "ReflexActs",
     "inner_controller",
     "mask_callback",
     "pair_controller",
@@ -60,6 +61,32 @@ class InnerController:
     def to_dict(self) -> dict[str, Any]:
         d = {"gate": self.gate, "inner": self.source, "inner_sha256": self.sha256}
         return {**d, "mirror": True} if self.mirror else d
+
+
+@dataclass(frozen=True)
+class ReflexActs:
+    """The righting reflex as the fixed part of the controller in training
+    (:attr:`hopper.rl.ppo.PPOSettings.reflex`): where it is engaged (a drop's first flight,
+    beyond its engage angle) the environment applies its action, and those steps are masked
+    out of the policy gradient as the inner network's are in a gated pair; everywhere else the
+    policy acts.  ``spec`` is any :class:`MlpSpec` with the reflex and the environment's
+    actuator ranges (the reflex's torque is scaled by them)."""
+
+    spec: MlpSpec
+    gate: float = 0.0
+    mirror: bool = False
+
+    def inside(self, states: np.ndarray) -> np.ndarray:
+        """(n,) bool: the states (n, 12) where the reflex acts."""
+        return reflex_actions_numpy(states, self.spec)[0]
+
+    def actions(self, states: np.ndarray) -> np.ndarray:
+        """Its actions in ``[-1, 1]`` (n, 2) at ``states`` (n, 12) where it is engaged."""
+        return reflex_actions_numpy(states, self.spec)[1]
+
+    def to_dict(self) -> dict[str, Any]:
+        assert self.spec.reflex is not None
+        return self.spec.reflex.to_dict()
 
 
 def inner_controller(

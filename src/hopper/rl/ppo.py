@@ -182,6 +182,12 @@ class PPOSettings:
         metadata={"doc": "gated pair: the outer network is mirrored (MlpSpec.mirror); in "
                   "training it sees the reflected observation where phi < -gate"},
     )  # fmt: skip
+    reflex: bool = field(
+        default=False,
+        metadata={"doc": "the righting reflex (hopper.controllers.reflex) acts in training where "
+                  "it is engaged, its steps masked out of the policy gradient (hopper.rl.gated."
+                  "ReflexActs), and the exported controller has it in front of the actor"},
+    )  # fmt: skip
     reset_noise: bool = field(
         default=False,
         metadata={"doc": "after a policy .zip warm start, set the action noise to log_std_init "
@@ -255,11 +261,14 @@ class PPOSettings:
             raise ValueError(f"gate={self.gate!r} must lie in [0, pi) rad (0: no gated pair)")
         if not isinstance(self.inner, str):
             raise ValueError(f"inner={self.inner!r} must be a weight file or a shipped name")
-        for name in ("reset_noise", "mirror"):
+        for name in ("reset_noise", "mirror", "reflex"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be true or false")
         if self.mirror and self.gate == 0.0:
             raise ValueError("mirror=true needs a gated pair (gate > 0 and inner)")
+        if self.reflex and self.gate > 0.0:
+            raise ValueError("reflex=true trains a whole controller behind the reflex, not a "
+                             "gated pair's outer network (gate must be 0)")  # fmt: skip
         if (self.gate > 0.0) != bool(self.inner):
             raise ValueError(
                 f"gate={self.gate!r} and inner={self.inner!r}: a gated pair needs both, a whole "
@@ -267,7 +276,17 @@ class PPOSettings:
             )
 
     def inner_controller(self) -> Any:
-        """The pair's :class:`hopper.rl.gated.InnerController` (None without a gate)."""
+        """What acts in training beside the policy: the pair's
+        :class:`hopper.rl.gated.InnerController`, or with ``reflex`` a
+        :class:`hopper.rl.gated.ReflexActs`; None for neither."""
+        if self.reflex:
+            from hopper.controllers import MlpSpec
+            from hopper.controllers.reflex import RightingReflex
+            from hopper.rl.gated import ReflexActs
+
+            spec = MlpSpec(hidden=self.net_arch, control_period=self.control_dt,
+                           reflex=RightingReflex())  # fmt: skip
+            return ReflexActs(spec)
         if self.gate == 0.0:
             return None
         from hopper.rl.gated import inner_controller
@@ -316,7 +335,7 @@ class PPOSettings:
         d["plant"] = dict(self.plant)
         # Settings added later are left out at their defaults, so the records (and every hash
         # of them) of the runs before they existed stay as they were.
-        for name in ("gate", "inner", "mirror", "reset_noise"):
+        for name in ("gate", "inner", "mirror", "reset_noise", "reflex"):
             if d[name] == _DEFAULTS[name]:
                 del d[name]
         return d
@@ -540,7 +559,11 @@ def train_ppo(
                 "torch_threads": settings.torch_threads,
             },
             "warm_start": warm,
-            **({"gated": inner.to_dict()} if inner is not None else {}),
+            **(
+                {("reflex" if settings.reflex else "gated"): inner.to_dict()}
+                if inner is not None
+                else {}
+            ),
             "resumed": resume is not None or bool(before.get("resumed")),
             "curve": curve,
             "versions": _versions(),
@@ -687,6 +710,13 @@ def export_controller(model: Any, record: dict[str, Any]) -> Any:
         u1_range=(float(env["u1_range"][0]), float(env["u1_range"][1])),
     )
     settings = PPOSettings.from_dict(record["settings"])
+    if settings.reflex:
+        from hopper.controllers import MlpController
+        from hopper.controllers.reflex import RightingReflex
+
+        return MlpController(
+            actor.weights[0], spec=dataclasses.replace(actor.spec, reflex=RightingReflex())
+        )
     inner = settings.inner_controller()
     if inner is None:
         return actor
