@@ -499,7 +499,7 @@ def test_budgets_are_the_toml_files_under_configs() -> None:
     assert BUDGETS["default"].configs["ppo"][0] == "configs/ppo_fast.toml"
     assert [s.horizon for s in cfg.stage_settings()] == [10.0, 20.0]
     assert cfg.ppo.seed == 3 and cfg.ppo.threads == 1 and cfg.ppo.warm_start == "raibert"
-    assert cfg.export.reflex  # the trained networks are exported behind the righting reflex
+    assert cfg.ppo.reflex  # the network trains and is exported behind the righting reflex
 
 
 def test_default_budget_fits_whole_steps() -> None:
