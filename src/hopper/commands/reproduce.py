@@ -108,7 +108,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument(
         "--budget", default="default", metavar="{" + ",".join(BUDGETS) + "}",
-        help="smoke (seconds), default (about 20 min on 2 cores) or paper (full scale)",
+        help="smoke (seconds), default (about 15 min on 2 cores) or paper (full scale)",
     )  # fmt: skip
     p.add_argument(
         "--method", default="ppo", metavar="{" + ",".join(METHODS) + "}",
