@@ -141,10 +141,10 @@ def test_ppo_reflex_trains_behind_the_reflex_and_exports_it(tmp_path: Path) -> N
 
     acts = PPOSettings.smoke(reflex=True).inner_controller()
     states = drop_states(np.array([0.3, 2.5, -2.8]), np.array([0.2, -0.4, 0.5]))
-    inside = acts.inside(states)
+    inside, fixed = acts.act(states)
     assert inside.tolist() == [False, True, True]
     full = mlp_actions_numpy(states, np.zeros(acts.spec.n_params), acts.spec)
-    assert np.array_equal(acts.actions(states)[inside], full[inside])
+    assert np.array_equal(fixed, full[inside])
     out = tmp_path / "run"
     assert main(["train", "--config", SMOKE, "--out", str(out), "--set", "ppo.reflex=true",
                  "--set", "eval.n=4"]) == 0  # fmt: skip

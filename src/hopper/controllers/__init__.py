@@ -8,6 +8,7 @@ the row it uses, so a whole population over many starts is one batch.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -200,6 +201,14 @@ class MlpController(Controller):
     def forward(self, states: np.ndarray, row: int = 0) -> np.ndarray:
         """NumPy controls of weight row ``row`` at a sample: (..., 12) -> (..., 2)."""
         return mlp_forward_numpy(states, self.weights[row], self.spec)
+
+    def behind_reflex(self) -> MlpController:
+        """The same networks with the righting reflex (:mod:`hopper.controllers.reflex`, its
+        default settings) acting first in a drop's first flight."""
+        from hopper.controllers.reflex import RightingReflex
+
+        spec = dataclasses.replace(self.spec, reflex=RightingReflex())
+        return MlpController(self.weights, spec=spec)
 
 
 @dataclass(frozen=True, eq=False)

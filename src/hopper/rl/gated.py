@@ -58,6 +58,12 @@ class InnerController:
         """Its actions in ``[-1, 1]`` (n, 2) at ``states`` (n, 12)."""
         return mlp_actions_numpy(states, self.controller.weights[0], self.controller.spec)
 
+    def act(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(inside (n,), actions (k, 2))``: where it acts at ``states`` (n, 12), and its
+        actions there (what :func:`wrap_env` applies at each control step)."""
+        inside = self.inside(states)
+        return inside, self.actions(states[inside]) if inside.any() else np.zeros((0, 2))
+
     def to_dict(self) -> dict[str, Any]:
         d = {"gate": self.gate, "inner": self.source, "inner_sha256": self.sha256}
         return {**d, "mirror": True} if self.mirror else d
@@ -76,13 +82,11 @@ class ReflexActs:
     gate: float = 0.0
     mirror: bool = False
 
-    def inside(self, states: np.ndarray) -> np.ndarray:
-        """(n,) bool: the states (n, 12) where the reflex acts."""
-        return reflex_actions_numpy(states, self.spec)[0]
-
-    def actions(self, states: np.ndarray) -> np.ndarray:
-        """Its actions in ``[-1, 1]`` (n, 2) at ``states`` (n, 12) where it is engaged."""
-        return reflex_actions_numpy(states, self.spec)[1]
+    def act(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(engaged (n,), actions (k, 2))``: where the reflex acts at ``states`` (n, 12), and
+        its actions in ``[-1, 1]`` there (one pass over the states)."""
+        engaged, actions = reflex_actions_numpy(states, self.spec)
+        return engaged, actions[engaged]
 
     def to_dict(self) -> dict[str, Any]:
         assert self.spec.reflex is not None
@@ -153,7 +157,9 @@ def mask_callback(venv: Any) -> Any:
     return MaskInner()
 
 
-def wrap_env(venv: Any, inner: InnerController, scale: NetworkSpec | None = None) -> Any:
+def wrap_env(
+    venv: Any, inner: InnerController | ReflexActs, scale: NetworkSpec | None = None
+) -> Any:
     """``venv`` (a :func:`hopper.gym.vector.make_sb3_vec_env`) with the inner network acting
     inside the gate; ``.inner_mask`` (n_envs,) tells which hoppers it drove in the last step.
 
@@ -192,12 +198,11 @@ def wrap_env(venv: Any, inner: InnerController, scale: NetworkSpec | None = None
             return out
 
         def step_async(self, actions: np.ndarray) -> None:
-            states = venv.batch.states
-            inside = inner.inside(states)
+            inside, fixed = inner.act(venv.batch.states)
             a = np.array(actions, dtype=np.float64).reshape(venv.num_envs, 2)
             a[self._reflected & ~inside, 0] *= -1.0
             if inside.any():
-                a[inside] = inner.actions(states[inside])
+                a[inside] = fixed
             self.inner_mask = inside
             venv.step_async(a)
 

@@ -711,12 +711,7 @@ def export_controller(model: Any, record: dict[str, Any]) -> Any:
     )
     settings = PPOSettings.from_dict(record["settings"])
     if settings.reflex:
-        from hopper.controllers import MlpController
-        from hopper.controllers.reflex import RightingReflex
-
-        return MlpController(
-            actor.weights[0], spec=dataclasses.replace(actor.spec, reflex=RightingReflex())
-        )
+        return actor.behind_reflex()
     inner = settings.inner_controller()
     if inner is None:
         return actor

@@ -180,13 +180,7 @@ class ExportSettings:
 
     def apply(self, controller: Any) -> Any:
         """``controller`` (an :class:`hopper.controllers.MlpController`) as exported."""
-        if not self.reflex:
-            return controller
-        from hopper.controllers import MlpController
-        from hopper.controllers.reflex import RightingReflex
-
-        spec = dataclasses.replace(controller.spec, reflex=RightingReflex())
-        return MlpController(controller.weights[0], spec=spec)
+        return controller.behind_reflex() if self.reflex else controller
 
 
 @dataclass(frozen=True)
