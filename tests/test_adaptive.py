@@ -199,6 +199,28 @@ def test_raibert_phase_slides_on_r_dot_zero() -> None:
             assert err < abs(coarse.t_fall - fine.t_fall)
 
 
+def test_pair_field_equals_two_fields() -> None:
+    """The sliding mode's two sides in one pass of the dynamics
+    (:func:`hopper.dynamics.state_derivative_pair_in`) are bit for bit the two separate
+    evaluations, on random states and branches: the controls enter only tau and a_dot."""
+    from hopper.dynamics import state_derivative_in, state_derivative_pair_in
+
+    rng = np.random.default_rng(5)
+    p = ModelParams().to_array()
+    for _ in range(200):
+        x = rng.normal(size=12)
+        x[4] = 1.0 + 0.1 * x[4]
+        u = rng.normal(scale=50.0, size=4)
+        gap = float(rng.normal(scale=0.01))
+        br = rng.random(3) < 0.5
+        a, b = np.empty(12), np.empty(12)
+        a2, b2 = np.empty(12), np.empty(12)
+        state_derivative_pair_in(x, u[0], u[1], u[2], u[3], gap, br[0], br[1], br[2], p, a, b)
+        state_derivative_in(x, u[0], u[1], gap, br[0], br[1], br[2], p, a2)
+        state_derivative_in(x, u[2], u[3], gap, br[0], br[1], br[2], p, b2)
+        assert np.array_equal(a, a2) and np.array_equal(b, b2)
+
+
 def _events_log(  # type: ignore[no-untyped-def]
     x0: np.ndarray, controller, horizon: float, settings: AdaptiveSettings | None = None
 ):

@@ -72,7 +72,12 @@ from hopper.controllers.kernel import (
     update_mode,
 )
 from hopper.controllers.raibert import COMPRESSION, FLIGHT, OTHER, THRUST, autonomous_phase
-from hopper.dynamics import ground_push, leg_compressed, state_derivative_in
+from hopper.dynamics import (
+    ground_push,
+    leg_compressed,
+    state_derivative_in,
+    state_derivative_pair_in,
+)
 from hopper.observe import observe_state
 from hopper.params import (
     GROUND_ANCHORED,
@@ -171,6 +176,12 @@ TWO_PI = 2.0 * math.pi
 _PI_BELOW = math.pi - 1e-12
 #: Interior points of every step where the events are checked: the Gauss-Legendre nodes, so
 #: that the same points integrate the shaped reward on the dense output (order 6).
+# Scratch ``xc`` of the kernel: [0, 12) the controls' unwrapped state, [12, 38) the two sides of
+# the sliding mode, then the last sliding field's sides and the lowest margin over a step.
+_XC_SC = 38
+_XC_ST = 39
+_XC_SMIN = 40
+_XC_SIZE = 41
 _SAMPLES = np.array([0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0])
 _GAUSS_W = np.array([5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0])
 _MAX_RESTEPS = 8
@@ -283,15 +294,23 @@ def _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
 
 
 @njit(cache=True, inline="always")
-def _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, at_limits):  # type: ignore[no-untyped-def]
-    """``d/dt`` of the states on the held branches; ``at_limits``: the actuator stops at its
-    limits whatever the lock says (the two sides of a sliding mode, which share one lock)."""
+def _branch_controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, at_limits):  # type: ignore[no-untyped-def]
+    """``(u0 [N m], a_dot [m/s])`` on the held branches (see :func:`_branch_field`)."""
     u0, u1 = _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
     a_dot = 0.0 if md[MD_LOCK] != 0 else u1
     if at_limits and (
         (x[10] >= p[P_A_MAX] and a_dot > 0.0) or (x[10] <= p[P_A_MIN] and a_dot < 0.0)
     ):
         a_dot = 0.0
+    return u0, a_dot
+
+
+@njit(cache=True, inline="always")
+def _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, at_limits):  # type: ignore[no-untyped-def]
+    """``d/dt`` of the states on the held branches; ``at_limits``: the actuator stops at its
+    limits whatever the lock says (the two sides of a sliding mode, which share one lock)."""
+    u0, a_dot = _branch_controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc,
+                                 at_limits)  # fmt: skip
     gap = x[1] - ground_height(x[0], p)
     state_derivative_in(
         x, u0, a_dot, gap, md[MD_CONTACT] != 0, md[MD_PUSH] != 0, md[MD_COMP] != 0, p, out
@@ -305,10 +324,20 @@ def _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_
     ``out_c``, THRUST or OTHER (``r_dot >= 0``) into ``out_t``; returns their ``r_ddot``."""
     rdn = md[MD_RDN]
     md[MD_RDN] = 1
-    _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_c, True)
+    u0_c, a_dot_c = _branch_controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc,
+                                     True)  # fmt: skip
     md[MD_RDN] = 0
-    _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_t, True)
+    u0_t, a_dot_t = _branch_controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc,
+                                     True)  # fmt: skip
     md[MD_RDN] = rdn
+    # One pass of the dynamics for both sides: they differ only in the controls.
+    gap = x[1] - ground_height(x[0], p)
+    state_derivative_pair_in(
+        x, u0_c, a_dot_c, u0_t, a_dot_t, gap, md[MD_CONTACT] != 0, md[MD_PUSH] != 0,
+        md[MD_COMP] != 0, p, out_c, out_t,
+    )  # fmt: skip
+    out_c[12] = 0.0
+    out_t[12] = 0.0
     return out_c[9], out_t[9]
 
 
@@ -327,6 +356,11 @@ def _sliding_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, ou
     combination of the two sides that keeps the motion on the surface)."""
     tmp = xc[12:25]
     s_c, s_t = _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, tmp)
+    # Kept for the step's event test (dp_step, _adaptive_one): the sides at a step's last stage
+    # are those at its end, and the stages' lowest margin tells whether the sliding mode can
+    # have ended inside the step.
+    xc[_XC_SC] = s_c
+    xc[_XC_ST] = s_t
     den = s_c - s_t
     if den > 0.0:
         lam = min(max(s_c / den, 0.0), 1.0)
@@ -353,32 +387,48 @@ def dp_step(x, k1, h, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K,
     """One Dormand-Prince 5(4) step of size ``h`` [s] from ``x`` (13,) with ``k1 = f(x)``.
 
     Writes the stages into ``K`` (7, 13) (``K[6] = f(xn)``, first stage of the next step), the
-    5th-order result into ``xn`` and the embedded error estimate into ``err``.
+    5th-order result into ``xn`` and the embedded error estimate into ``err``; while sliding,
+    ``xc[_XC_SMIN]`` gets the lowest sliding margin ``min(s_c, -s_t)`` over stages 2-7 and
+    ``xc[_XC_SC], xc[_XC_ST]`` the two sides at ``xn``.
     """
     n = x.shape[0]
+    sliding = md[MD_SLIDE] != 0
+    xc[_XC_SMIN] = math.inf
     for j in range(n):
         K[0, j] = k1[j]
         xs[j] = x[j] + h * (A21 * k1[j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[1])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A31 * K[0, j] + A32 * K[1, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[2])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A41 * K[0, j] + A42 * K[1, j] + A43 * K[2, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[3])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A51 * K[0, j] + A52 * K[1, j] + A53 * K[2, j] + A54 * K[3, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[4])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (
             A61 * K[0, j] + A62 * K[1, j] + A63 * K[2, j] + A64 * K[3, j] + A65 * K[4, j]
         )
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[5])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xn[j] = x[j] + h * (
             B1 * K[0, j] + B3 * K[2, j] + B4 * K[3, j] + B5 * K[4, j] + B6 * K[5, j]
         )
     _field(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[6])
+    if sliding:
+        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         err[j] = h * (
             E1 * K[0, j] + E3 * K[2, j] + E4 * K[3, j] + E5 * K[4, j] + E6 * K[5, j]
@@ -673,9 +723,14 @@ def _first_crossing(
 
 
 @njit(cache=True)
-def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g):  # type: ignore[no-untyped-def]
+def _events_all(
+    x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g, slide=math.nan
+):  # type: ignore[no-untyped-def]  # noqa: E501
     """Every event function at ``x`` into ``g`` (N_EV,): positive while its branch holds (1.0:
-    not watched now).  Returns the body clearance [m] and the shaped reward's integrand."""
+    not watched now).  Returns the body clearance [m] and the shaped reward's integrand.
+
+    ``slide``: the sliding mode's event value at ``x`` when the caller knows it (from the
+    step's stages), NaN to compute it (two evaluations of the field)."""
     contact = md[MD_CONTACT] != 0
     gap = x[1] - ground_height(x[0], p)
     g[EV_GROUND] = -gap if contact else gap
@@ -711,8 +766,11 @@ def _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, w
     if contact and (kind == KIND_RAIBERT_SM or (kind == KIND_RAIBERT and not held)):
         if kind == KIND_RAIBERT and md[MD_SLIDE] != 0:
             # Sliding: it ends where either side stops pushing onto the surface.
-            s_c, s_t = _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
-            g[EV_RDOT] = min(s_c, -s_t)
+            if math.isnan(slide):
+                s_c, s_t = _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
+                g[EV_RDOT] = min(s_c, -s_t)
+            else:
+                g[EV_RDOT] = slide
         elif kind == KIND_RAIBERT:
             g[EV_RDOT] = -x[9] if md[MD_RDN] != 0 else x[9]
         if kind == KIND_RAIBERT:
@@ -851,7 +909,7 @@ def _adaptive_one(
     xi = np.empty(n)
     err = np.empty(n)
     k1 = np.empty(n)
-    xc = np.empty(38)
+    xc = np.empty(_XC_SIZE)
     K = np.empty((7, n))
     Q = np.empty((n, 4))
     md = np.zeros(N_MD, dtype=np.int64)
@@ -1046,17 +1104,27 @@ def _adaptive_one(
                     continue
                 # Accepted by the error control: look for switches on the dense output.
                 _dense_coefficients(K, Q)
+            # While sliding, the step's stages evaluated both sides of the surface: at its end
+            # (the last stage is f(xn)) the event value is known exactly, and where every stage
+            # and both ends keep a positive margin the interior samples are not evaluated (they
+            # could show no switch); otherwise they are, as for any event.
+            slide_end = math.nan
+            slide_in = math.nan
+            if md[MD_SLIDE] != 0 and not cut:
+                slide_end = min(xc[_XC_SC], -xc[_XC_ST])
+                if g0[EV_RDOT] > 0.0 and slide_end > 0.0 and xc[_XC_SMIN] > 0.0:
+                    slide_in = min(g0[EV_RDOT], slide_end, xc[_XC_SMIN])
             cl_samples = math.inf
             quad = 0.0
             for i in range(_SAMPLES.shape[0]):
                 _interpolate(x, h_try, Q, _SAMPLES[i], xi)
                 g_tmp = gs[i]
                 cl, rate = _events_all(xi, md, kind, held, hu, gains, w, netspec, n_hidden, p,
-                                       rw, wt, wu, xc, g_tmp)  # fmt: skip
+                                       rw, wt, wu, xc, g_tmp, slide_in)  # fmt: skip
                 cl_samples = min(cl_samples, cl)
                 quad += _GAUSS_W[i] * rate
             cl_end, _ = _events_all(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt,
-                                    wu, xc, g1)  # fmt: skip
+                                    wu, xc, g1, slide_end)  # fmt: skip
             tol_s = ev_tol / h_try
             if forced:
                 # Cut back too many times (each cut found an earlier switch): end here.

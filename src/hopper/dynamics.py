@@ -171,8 +171,8 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
     state_derivative_in(x, u0, a_dot, gap, contact, pushing, compressed, p, out)
 
 
-@njit(cache=True)
-def state_derivative_in(
+@njit(cache=True, inline="always")
+def _derivative_core(
     x: np.ndarray,
     u0: float,
     a_dot: float,
@@ -182,16 +182,16 @@ def state_derivative_in(
     compressed: bool,
     p: np.ndarray,
     out: np.ndarray,
+    u0_b: float,
+    a_dot_b: float,
+    out_b: np.ndarray,
+    two: bool,
 ) -> None:
-    """Time derivative of one state on given branches of the piecewise-smooth vector field.
-
-    :func:`state_derivative` reads the branches off the state; an event-locating integrator
-    (:mod:`hopper.adaptive`) holds them fixed between events, so each step sees one smooth
-    field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``gap`` [m] the
-    foot's height above the ground under it, ``y_ft - h(x_ft)`` (model.md §11); ``contact``:
-    the ground acts (``y_ft < h(x_ft)``); ``pushing``: Tedrake's one-sided vertical force is on;
-    ``compressed``: the leg spring acts rather than the stop (model.md §1, §3).
-    """
+    """:func:`state_derivative_in`; with ``two``, also the field under the hip torque ``u0_b``
+    and actuator velocity ``a_dot_b`` into ``out_b``.  The controls enter the right-hand side
+    only through ``tau`` (f3, f4) and ``a_dot``, so the second field shares the forces, the mass
+    matrix and its factorisation; each is computed by the same expressions as alone, so both
+    are bit-identical to two calls of :func:`state_derivative_in`."""
     M = p[P_M]
     m = p[P_m]
     J = p[P_J]
@@ -294,6 +294,75 @@ def state_derivative_in(
     out[10] = a_dot
     # The ground-spring anchor follows the foot in flight and stays put in contact.
     out[11] = 0.0 if contact else x_ft_dot
+    if two:
+        tau = u0_b
+        f3 = -tau + mu * g * st + M * r * r2 * pd2 * sd - 2.0 * M * r * rt
+        f4 = tau + M * g * r2 * sp - M * r * r2 * td2 * sd - 2.0 * M * r2 * rt * cd
+        y3 = (f3 - L31 * y1 - L32 * y2) * i33
+        y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) * i44
+        y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) * i55
+        q5 = y5 * i55
+        q4 = (y4 - L54 * q5) * i44
+        q3 = (y3 - L43 * q4 - L53 * q5) * i33
+        q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) * i22
+        q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) * i11
+        for j in range(5):
+            out_b[j] = out[j]
+        out_b[5] = q1
+        out_b[6] = q2
+        out_b[7] = q3
+        out_b[8] = q4
+        out_b[9] = q5
+        out_b[10] = a_dot_b
+        out_b[11] = out[11]
+
+
+@njit(cache=True)
+def state_derivative_in(
+    x: np.ndarray,
+    u0: float,
+    a_dot: float,
+    gap: float,
+    contact: bool,
+    pushing: bool,
+    compressed: bool,
+    p: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Time derivative of one state on given branches of the piecewise-smooth vector field.
+
+    :func:`state_derivative` reads the branches off the state; an event-locating integrator
+    (:mod:`hopper.adaptive`) holds them fixed between events, so each step sees one smooth
+    field.  ``a_dot`` [m/s] is the actuator velocity (0 while held at a limit); ``gap`` [m] the
+    foot's height above the ground under it, ``y_ft - h(x_ft)`` (model.md §11); ``contact``:
+    the ground acts (``y_ft < h(x_ft)``); ``pushing``: Tedrake's one-sided vertical force is on;
+    ``compressed``: the leg spring acts rather than the stop (model.md §1, §3).
+    """
+    _derivative_core(x, u0, a_dot, gap, contact, pushing, compressed, p, out, 0.0, 0.0, out, False)
+
+
+@njit(cache=True)
+def state_derivative_pair_in(
+    x: np.ndarray,
+    u0: float,
+    a_dot: float,
+    u0_b: float,
+    a_dot_b: float,
+    gap: float,
+    contact: bool,
+    pushing: bool,
+    compressed: bool,
+    p: np.ndarray,
+    out: np.ndarray,
+    out_b: np.ndarray,
+) -> None:
+    """The fields of one state under two controls on the same branches, ``(u0, a_dot)`` into
+    ``out`` and ``(u0_b, a_dot_b)`` into ``out_b`` (the two sides of a sliding mode,
+    :mod:`hopper.adaptive`): bit-identical to two calls of :func:`state_derivative_in`, at
+    little more than the cost of one (the controls do not enter the mass matrix)."""
+    _derivative_core(
+        x, u0, a_dot, gap, contact, pushing, compressed, p, out, u0_b, a_dot_b, out_b, True
+    )
 
 
 @njit(cache=True)
