@@ -192,6 +192,48 @@ def test_checkpoint_selection_keeps_the_best_validated_policy(tmp_path: Path) ->
     assert exc.value.key == "select.n"
 
 
+def test_selection_over_randomised_worlds_and_horizons(tmp_path: Path) -> None:
+    """select.worlds draws that many worlds of the training's domain randomisation (seeded,
+    each with its own plant and the drops computed for it) and select.horizons averages the
+    ROS over horizons: the score is the pooled fraction of successes, as measured by hand."""
+    import numpy as np
+
+    from hopper.analysis.ros import evaluate_controller
+    from hopper.controllers import make_controller
+    from hopper.params import ModelParams
+    from hopper.rl.run import _Picker
+
+    doc = {
+        "schedule": {"method": "ppo"},
+        "ppo": {"dr_plant": 0.2, "dr_push": 1.0, "dr_push_dv": 1.0},
+        "select": {"every": 1.0, "n": 8, "worlds": 2, "horizons": [0.5, 1.0], "success": "com"},
+    }
+    cfg = ppo_config_from_dict(doc)
+    picker = _Picker(cfg, tmp_path)
+    assert len(picker.worlds) == 2
+    nominal = ModelParams()
+    for model, world, starts in picker.worlds:
+        assert model != nominal and starts.shape == (4, 12) and len(world.pushes) == 1
+    again = _Picker(cfg, tmp_path)
+    for (m1, w1, x1), (m2, w2, x2) in zip(picker.worlds, again.worlds, strict=True):
+        assert m1 == m2 and w1 == w2 and np.array_equal(x1, x2)
+    c = make_controller("raibert")
+    hits = np.zeros(2)
+    for model, world, starts in picker.worlds:
+        ev = evaluate_controller(c, starts, model=model, world=world, dt=5e-4,
+                                 horizons=(0.5, 1.0), criterion="com")  # fmt: skip
+        hits += [np.count_nonzero(ev.success_for("com", T)) for T in (0.5, 1.0)]
+    assert picker.score(c) == pytest.approx(float(np.mean(hits / 8)), abs=0)
+    for bad in ({"worlds": -1}, {"worlds": 9, "n": 8}, {"horizons": [0.0]}, {"horizons": "5"}):
+        with pytest.raises(ConfigError) as exc:
+            ppo_config_from_dict({"schedule": {"method": "ppo"}, "select": bad})
+        assert exc.value.key.startswith("select.")
+    with pytest.raises(ConfigError) as exc:
+        _Picker(ppo_config_from_dict({"schedule": {"method": "ppo"},
+                                      "select": {"worlds": 2, "n": 4}}), tmp_path)  # fmt: skip
+    assert exc.value.key == "select.worlds"
+
+
 def test_a_staged_run_gives_the_bits_of_two_runs_and_resumes_by_stage(tmp_path: Path) -> None:
     """``[[stages]]``: stage 2 starts from stage 1's whole model, as a second ``hopper train``
     warm-started from the first run's ``policy.zip`` does, with the same weights; ``--resume``

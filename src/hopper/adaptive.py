@@ -725,7 +725,7 @@ def _first_crossing(
 @njit(cache=True)
 def _events_all(
     x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g, slide=math.nan
-):  # type: ignore[no-untyped-def]  # noqa: E501
+):  # type: ignore[no-untyped-def]
     """Every event function at ``x`` into ``g`` (N_EV,): positive while its branch holds (1.0:
     not watched now).  Returns the body clearance [m] and the shaped reward's integrand.
 

@@ -131,6 +131,14 @@ class SelectSettings:
     distribution drawn with seed ``seed`` (never the frozen evaluation set, metric.md §1), on
     the plant and terrain it trains on, under ``success`` at ``horizon``; ``best.npz`` is the
     best of these and the final policy.
+
+    ``horizons`` scores the mean ROS over several horizons instead (one simulation to the
+    longest; e.g. ``[5, 20]`` to prefer checkpoints that are upright soon as well as late).
+    ``worlds`` > 0 measures on that many worlds drawn from the training's domain randomisation
+    (``ppo.dr_*``, :class:`hopper.gym.randomize.Randomization`, seeded by ``seed``), ``n //
+    worlds`` drops each, the drop start computed for each world's plant: a robust controller
+    is then chosen for how it holds up over the randomised plants, terrain and pushes rather
+    than on the nominal plant alone.
     """
 
     every: float = field(
@@ -141,8 +149,31 @@ class SelectSettings:
     horizon: float = field(default=20.0, metadata={"unit": "s"})
     dt: float = field(default=5e-4, metadata={"unit": "s", "doc": "RK4 step of the measures"})
     success: str = field(default="upright", metadata={"doc": "criterion of the measures"})
+    horizons: tuple[float, ...] = field(
+        default=(),
+        metadata={"unit": "s", "doc": "score the mean ROS over these horizons (default: horizon)"},
+    )
+    worlds: int = field(
+        default=0,
+        metadata={"doc": "validation worlds drawn from the domain randomisation (0: nominal)"},
+    )
 
     def __post_init__(self) -> None:
+        hs = self.horizons
+        if isinstance(hs, list):
+            hs = tuple(hs)
+            object.__setattr__(self, "horizons", hs)
+        if not isinstance(hs, tuple) or not all(
+            isinstance(h, int | float) and not isinstance(h, bool) and math.isfinite(h) and h > 0
+            for h in hs
+        ):
+            raise ConfigError("select.horizons", self.horizons, "a list of positive seconds")
+        if not (
+            isinstance(self.worlds, int) and not isinstance(self.worlds, bool) and self.worlds >= 0
+        ):
+            raise ConfigError("select.worlds", self.worlds, "a non-negative integer (0: nominal)")
+        if self.worlds > self.n:
+            raise ConfigError("select.worlds", self.worlds, f"at most select.n = {self.n}")
         if not (
             isinstance(self.every, int | float) and math.isfinite(self.every) and self.every >= 0
         ):
@@ -525,10 +556,31 @@ class _Picker:
 
         self.cfg = cfg.select
         self.export = cfg.export
-        self.model, self.world = cfg.ppo.plant_and_world()
-        _, _, self.starts = sample_starts(
-            self.cfg.n, np.random.default_rng(self.cfg.seed), self.model
-        )
+        model, world = cfg.ppo.plant_and_world()
+        rng = np.random.default_rng(self.cfg.seed)
+        #: (model, world, starts) per validation world: the training's plant and terrain, or
+        #: ``worlds`` draws of its domain randomisation around them.
+        self.worlds: list[tuple[Any, Any, np.ndarray]] = []
+        if self.cfg.worlds == 0:
+            self.worlds.append((model, world, sample_starts(self.cfg.n, rng, model)[2]))
+        else:
+            from hopper.rl.ppo import randomization
+            from hopper.world import World
+
+            dr = randomization(cfg.ppo)
+            if dr is None:
+                raise ConfigError(
+                    "select.worlds", self.cfg.worlds,
+                    "0 without domain randomisation (every ppo.dr_* is off)",
+                )  # fmt: skip
+            per = self.cfg.n // self.cfg.worlds
+            for _ in range(self.cfg.worlds):
+                w = dr.draw(rng, model, cfg.ppo.control_dt)
+                base = world.terrain if world is not None else None
+                terrain = w.terrain if w.terrain is not None else base
+                drawn = World(terrain=terrain, pushes=w.pushes)
+                self.worlds.append((w.model, drawn, sample_starts(per, rng, w.model)[2]))
+        self.horizons = self.cfg.horizons or (self.cfg.horizon,)
         self.next_at = self.cfg.every
         self.best = -1.0
         self.best_at = 0.0
@@ -537,13 +589,21 @@ class _Picker:
         self.out = out
 
     def score(self, controller: Any) -> float:
+        """The ROS under ``success`` pooled over the validation worlds' drops, averaged over
+        the horizons."""
         from hopper.analysis.ros import evaluate_controller
 
-        ev = evaluate_controller(
-            controller, self.starts, model=self.model, world=self.world, dt=self.cfg.dt,
-            horizons=(self.cfg.horizon,), threads=0, criterion=self.cfg.success,
-        )  # fmt: skip
-        return float(ev.criterion_summary(self.cfg.success)["ros"])
+        successes = np.zeros(len(self.horizons))
+        total = 0
+        for model, world, starts in self.worlds:
+            ev = evaluate_controller(
+                controller, starts, model=model, world=world, dt=self.cfg.dt,
+                horizons=self.horizons, threads=0, criterion=self.cfg.success,
+            )  # fmt: skip
+            successes += [np.count_nonzero(ev.success_for(self.cfg.success, T))
+                          for T in self.horizons]  # fmt: skip
+            total += starts.shape[0]
+        return float(np.mean(successes / total))
 
     def measure(self, model: Any, record: dict[str, Any], say: Callable[[str], object]) -> None:
         from hopper.rl.ppo import export_controller
@@ -560,7 +620,9 @@ class _Picker:
             self.best, self.best_at, self.best_controller = ros, sim, controller
             save_controller(self.out / "selected.npz", controller,
                             extra={"selection": self.summary(None)})  # fmt: skip
-        say(f"select: {sim:.0f} simulated s: {self.cfg.success}@{self.cfg.horizon:g}s "
+        at = ",".join(f"{h:g}" for h in self.horizons)
+        where = f" in {self.cfg.worlds} randomised worlds" if self.cfg.worlds else ""
+        say(f"select: {sim:.0f} simulated s: {self.cfg.success}@{at}s{where} "
             f"{100 * ros:.1f}% on {self.cfg.n} validation drops (best {100 * self.best:.1f}% "
             f"at {self.best_at:.0f} s)")  # fmt: skip
         self.next_at = sim + self.cfg.every
@@ -568,7 +630,16 @@ class _Picker:
     def summary(self, final: float | None) -> dict[str, Any]:
         return {
             "settings": dataclasses.asdict(self.cfg),
-            "starts": "numpy.random.default_rng(select.seed), paper §5.3 distribution",
+            "starts": "numpy.random.default_rng(select.seed), paper §5.3 distribution"
+            + (", after each world's draw of the domain randomisation" if self.cfg.worlds else ""),
+            "worlds": [
+                {
+                    "plant": m.to_dict(),
+                    "world": None if w is None else w.to_dict(),
+                    "drops": int(x.shape[0]),
+                }
+                for m, w, x in self.worlds
+            ],
             "points": list(self.points),
             "best": self.best,
             "best_at_simulated_s": self.best_at,
