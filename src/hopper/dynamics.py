@@ -172,6 +172,26 @@ def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np
 
 
 @njit(cache=True, inline="always")
+def _substitute(  # type: ignore[no-untyped-def]
+    f1, f2, f3, f4, f5, i11, i22, i33, i44, i55, L31, L32, L41, L42, L43, L51, L52, L53, L54
+):
+    """``D q_ddot = f`` by the unrolled Cholesky factor of :func:`_derivative_core` (``L21 = 0``,
+    diagonal kept as reciprocals ``i``): forward substitution ``L y = f``, then back
+    substitution ``L^T q_ddot = y``; returns ``q_ddot`` (5)."""
+    y1 = f1 * i11
+    y2 = f2 * i22
+    y3 = (f3 - L31 * y1 - L32 * y2) * i33
+    y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) * i44
+    y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) * i55
+    q5 = y5 * i55
+    q4 = (y4 - L54 * q5) * i44
+    q3 = (y3 - L43 * q4 - L53 * q5) * i33
+    q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) * i22
+    q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) * i11
+    return q1, q2, q3, q4, q5
+
+
+@njit(cache=True, inline="always")
 def _derivative_core(
     x: np.ndarray,
     u0: float,
@@ -268,18 +288,9 @@ def _derivative_core(
     i44 = 1.0 / math.sqrt(D44 - L41 * L41 - L42 * L42 - L43 * L43)
     L54 = (D45 - L51 * L41 - L52 * L42 - L53 * L43) * i44
     i55 = 1.0 / math.sqrt(D55 - L51 * L51 - L52 * L52 - L53 * L53 - L54 * L54)
-    # Forward substitution L y = f.
-    y1 = f1 * i11
-    y2 = f2 * i22
-    y3 = (f3 - L31 * y1 - L32 * y2) * i33
-    y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) * i44
-    y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) * i55
-    # Back substitution L^T q_ddot = y.
-    q5 = y5 * i55
-    q4 = (y4 - L54 * q5) * i44
-    q3 = (y3 - L43 * q4 - L53 * q5) * i33
-    q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) * i22
-    q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) * i11
+    q1, q2, q3, q4, q5 = _substitute(
+        f1, f2, f3, f4, f5, i11, i22, i33, i44, i55, L31, L32, L41, L42, L43, L51, L52, L53, L54
+    )
 
     out[0] = x_ft_dot
     out[1] = y_ft_dot
@@ -298,14 +309,10 @@ def _derivative_core(
         tau = u0_b
         f3 = -tau + mu * g * st + M * r * r2 * pd2 * sd - 2.0 * M * r * rt
         f4 = tau + M * g * r2 * sp - M * r * r2 * td2 * sd - 2.0 * M * r2 * rt * cd
-        y3 = (f3 - L31 * y1 - L32 * y2) * i33
-        y4 = (f4 - L41 * y1 - L42 * y2 - L43 * y3) * i44
-        y5 = (f5 - L51 * y1 - L52 * y2 - L53 * y3 - L54 * y4) * i55
-        q5 = y5 * i55
-        q4 = (y4 - L54 * q5) * i44
-        q3 = (y3 - L43 * q4 - L53 * q5) * i33
-        q2 = (y2 - L32 * q3 - L42 * q4 - L52 * q5) * i22
-        q1 = (y1 - L31 * q3 - L41 * q4 - L51 * q5) * i11
+        q1, q2, q3, q4, q5 = _substitute(
+            f1, f2, f3, f4, f5, i11, i22, i33, i44, i55, L31, L32, L41, L42, L43, L51, L52, L53,
+            L54,
+        )  # fmt: skip
         for j in range(5):
             out_b[j] = out[j]
         out_b[5] = q1
