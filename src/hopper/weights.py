@@ -184,13 +184,13 @@ def save_controller(
 #: existed: it keeps the COM up from most drops by spinning its body around the hip, and almost
 #: never ends upright (``docs/results/ppo_h20_seed0/``); ``paper-learned`` is the 9-25-2
 #: network of the paper's recipe (``configs/paper.toml``, seed 0, ``docs/results/paper_seed0/``);
-#: ``robust`` is the same righting reflex in front of a gated pair of the same form for plant
-#: changes (``docs/results/robust_reflex/``): that inner network trained further over random
-#: plants, terrain and pushes (``configs/ppo_robust.toml``, ``docs/results/robust/``) within
-#: 2 rad of upright, and a recovery network trained over the same random worlds beyond
-#: (``configs/ppo_robust_recovery.toml``, ``docs/results/robust_pair/``, where the pair alone
-#: is kept as ``robust.npz``), the controller that holds up best across the robustness suite
-#: (``docs/results/robustness_reflex_n400/``).
+#: ``robust`` is the same righting reflex in front of one network trained behind it over
+#: random plants, terrain and pushes (``configs/ppo_robust_reflex.toml``, three rounds from the
+#: robust upright network of ``configs/ppo_robust.toml``; ``docs/results/robust_reflex_trained/``,
+#: where the network alone is kept as ``network.npz``): at 89% or more upright on every
+#: condition of the robustness suite (``docs/results/robustness_trained_n400/``).  The
+#: ``robust`` before it, the reflex in front of a gated pair trained without it, is kept as
+#: ``docs/results/robust_reflex/robust.npz``.
 SHIPPED_WEIGHTS: dict[str, str] = {
     "learned": "learned.npz",
     "learned-pair": "learned_pair.npz",

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             "--controller", args.controller or args.weights,
             "starts with a righting reflex, which has no ONNX graph; export its networks "
             "alone (learned-pair for learned; --controller network --weights "
-            "docs/results/robust_pair/robust.npz for robust)",
+            "docs/results/robust_reflex_trained/network.npz for robust)",
         )  # fmt: skip
     if not export.exportable(nc.controller):
         raise CLIError(
