@@ -174,14 +174,14 @@ N_MD = 10
 TWO_PI = 2.0 * math.pi
 #: Largest angle handed to a controller, so that its wrap to [-pi, pi) is the identity.
 _PI_BELOW = math.pi - 1e-12
-#: Interior points of every step where the events are checked: the Gauss-Legendre nodes, so
-#: that the same points integrate the shaped reward on the dense output (order 6).
 # Scratch ``xc`` of the kernel: [0, 12) the controls' unwrapped state, [12, 38) the two sides of
 # the sliding mode, then the last sliding field's sides and the lowest margin over a step.
 _XC_SC = 38
 _XC_ST = 39
 _XC_SMIN = 40
 _XC_SIZE = 41
+#: Interior points of every step where the events are checked: the Gauss-Legendre nodes, so
+#: that the same points integrate the shaped reward on the dense output (order 6).
 _SAMPLES = np.array([0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0])
 _GAUSS_W = np.array([5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0])
 _MAX_RESTEPS = 8
@@ -356,11 +356,12 @@ def _sliding_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, ou
     combination of the two sides that keeps the motion on the surface)."""
     tmp = xc[12:25]
     s_c, s_t = _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, tmp)
-    # Kept for the step's event test (dp_step, _adaptive_one): the sides at a step's last stage
-    # are those at its end, and the stages' lowest margin tells whether the sliding mode can
-    # have ended inside the step.
+    # Kept for the step's event test (_adaptive_one): the sides at a step's last stage are those
+    # at its end, and the stages' lowest margin (reset by dp_step) tells whether the sliding
+    # mode can have ended inside the step.
     xc[_XC_SC] = s_c
     xc[_XC_ST] = s_t
+    xc[_XC_SMIN] = min(xc[_XC_SMIN], s_c, -s_t)
     den = s_c - s_t
     if den > 0.0:
         lam = min(max(s_c / den, 0.0), 1.0)
@@ -392,43 +393,30 @@ def dp_step(x, k1, h, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K,
     ``xc[_XC_SC], xc[_XC_ST]`` the two sides at ``xn``.
     """
     n = x.shape[0]
-    sliding = md[MD_SLIDE] != 0
     xc[_XC_SMIN] = math.inf
     for j in range(n):
         K[0, j] = k1[j]
         xs[j] = x[j] + h * (A21 * k1[j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[1])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A31 * K[0, j] + A32 * K[1, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[2])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A41 * K[0, j] + A42 * K[1, j] + A43 * K[2, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[3])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (A51 * K[0, j] + A52 * K[1, j] + A53 * K[2, j] + A54 * K[3, j])
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[4])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xs[j] = x[j] + h * (
             A61 * K[0, j] + A62 * K[1, j] + A63 * K[2, j] + A64 * K[3, j] + A65 * K[4, j]
         )
     _field(xs, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[5])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         xn[j] = x[j] + h * (
             B1 * K[0, j] + B3 * K[2, j] + B4 * K[3, j] + B5 * K[4, j] + B6 * K[5, j]
         )
     _field(xn, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, K[6])
-    if sliding:
-        xc[_XC_SMIN] = min(xc[_XC_SMIN], xc[_XC_SC], -xc[_XC_ST])
     for j in range(n):
         err[j] = h * (
             E1 * K[0, j] + E3 * K[2, j] + E4 * K[3, j] + E5 * K[4, j] + E6 * K[5, j]

@@ -576,8 +576,7 @@ class _Picker:
             per = self.cfg.n // self.cfg.worlds
             for _ in range(self.cfg.worlds):
                 w = dr.draw(rng, model, cfg.ppo.control_dt)
-                base = world.terrain if world is not None else None
-                terrain = w.terrain if w.terrain is not None else base
+                terrain = w.terrain if w.terrain is not None else world.terrain
                 drawn = World(terrain=terrain, pushes=w.pushes)
                 self.worlds.append((w.model, drawn, sample_starts(per, rng, w.model)[2]))
         self.horizons = self.cfg.horizons or (self.cfg.horizon,)
@@ -633,11 +632,7 @@ class _Picker:
             "starts": "numpy.random.default_rng(select.seed), paper §5.3 distribution"
             + (", after each world's draw of the domain randomisation" if self.cfg.worlds else ""),
             "worlds": [
-                {
-                    "plant": m.to_dict(),
-                    "world": None if w is None else w.to_dict(),
-                    "drops": int(x.shape[0]),
-                }
+                {"plant": m.to_dict(), "world": w.to_dict(), "drops": int(x.shape[0])}
                 for m, w, x in self.worlds
             ],
             "points": list(self.points),
