@@ -10,6 +10,7 @@ integrator gives the mean accepted step and the vector-field evaluations per sim
     .venv/bin/python benchmarks/bench_integrator.py                  # raibert 4,000, learned 2,000
     .venv/bin/python benchmarks/bench_integrator.py --quick          # a tenth of the starts
     .venv/bin/python benchmarks/bench_integrator.py --tolerances 1e-7:1e-9,3e-7:1e-7
+    .venv/bin/python benchmarks/bench_integrator.py --controllers learned
 
 ``--tolerances`` (rtol:atol or rtol:atol:rate_scale, comma-separated) times each setting in
 the same alternation (its key in the output ``adaptive rtol:atol[:rate_scale]``); the step and
@@ -47,10 +48,20 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a tenth of the starts")
     ap.add_argument("--horizon", type=float, default=5.0)
     ap.add_argument("--tolerances", default="", help="rtol:atol,... (default: the defaults)")
+    ap.add_argument(
+        "--controllers", default=",".join(name for name, _ in DEFAULT),
+        help="comma-separated subset of: " + ", ".join(name for name, _ in DEFAULT),
+    )  # fmt: skip
     args = ap.parse_args()
+    chosen = [name.strip() for name in args.controllers.split(",") if name.strip()]
+    known = dict(DEFAULT)
+    for name in chosen:
+        if name not in known:
+            ap.error(f"--controllers: {name!r} is not one of {', '.join(known)}")
     starts = frozen_starts()
     T = args.horizon
-    for name, n in DEFAULT:
+    for name in chosen:
+        n = known[name]
         n = n // 10 if args.quick else n
         X = starts.first(n).states
         c = controller(name)

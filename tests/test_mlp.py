@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hopper.controllers import HeldControls, MlpController, MlpSpec, controls
-from hopper.controllers.mlp import mlp_actions_numpy
+from hopper.controllers.mlp import mlp_action, mlp_actions_numpy
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import simulate
 from hopper.params import ModelParams
@@ -67,6 +67,38 @@ def test_compiled_controls_match_numpy_reference() -> None:
     assert np.all(np.abs(u[:, 0]) <= 300.0) and np.all(np.abs(u[:, 1]) <= 0.5)
     a = mlp_actions_numpy(X, c.weights[0], c.spec)
     assert np.any(np.abs(a) == 1.0)  # large weights saturate some outputs: clipping is exercised
+
+
+@pytest.mark.parametrize("hidden", [(16, 8), (5, 7), (64, 64), (3,), (9, 6, 4)])
+def test_kernel_sums_each_unit_in_input_order(hidden: tuple[int, ...]) -> None:
+    """The compiled network sums several units at a time; each unit's sum must still be the
+    literal one, ``((0 + w_1 x_1) + w_2 x_2) + ...`` then the bias and tanh, bit for bit (the
+    shipped controllers' results depend on those bits).  Reference: a plain Python loop over
+    units and inputs (layer sizes that are and are not multiples of the block)."""
+    import math
+
+    c = _controller(5, hidden=hidden)
+    rng = np.random.default_rng(6)
+    _, _, X = sample_starts(60, rng, P)
+    X = X + rng.normal(size=X.shape) * 0.5
+    ns = c.spec.network_spec()
+    layers = c.spec.unflatten(c.weights[0])
+    ref = np.empty((len(X), 2))
+    for b, x in enumerate(X):
+        cur = [float(v) for v in ns.scale_inputs(x)]
+        for li, (Wl, bl) in enumerate(layers):
+            nxt = []
+            for j in range(Wl.shape[0]):
+                z = 0.0
+                for i in range(Wl.shape[1]):
+                    z += float(Wl[j, i]) * cur[i]
+                z += float(bl[j])
+                nxt.append(z if li == len(layers) - 1 else math.tanh(z))
+            cur = nxt
+        ref[b] = [min(max(v, -1.0), 1.0) for v in cur]
+    packed = c.netspec_array()
+    kernel = np.array([mlp_action(x, c.weights[0], packed) for x in X])
+    np.testing.assert_array_equal(kernel, ref)
 
 
 def test_sample_and_hold_equals_stepping_held_controls() -> None:
