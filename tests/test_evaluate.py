@@ -497,3 +497,30 @@ def test_cli_default_starts_are_the_frozen_set() -> None:
     st = starts_from_args(args, MODEL)
     assert st.n == 10_000 and st.source["sha256"] == EVAL_SET_SHA256
     assert "frozen evaluation set" in st.title
+
+
+def test_controller_option_takes_a_weights_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--controller FILE.npz`` is ``--controller network --weights FILE.npz`` (as
+    ``--compare`` and ``hopper robustness --controller`` take a file); an unreadable file is
+    refused naming ``--controller``."""
+    from hopper.io import read_json, read_npz
+    from hopper.weights import shipped_weights_path
+
+    file = tmp_path / "policy.npz"
+    shutil.copyfile(shipped_weights_path("learned-pair"), file)
+    common = ["--n", "3", "--horizons", "0.3", "--dt", "5e-4", "--workers", "1"]
+    out_a, out_b = tmp_path / "a", tmp_path / "b"
+    assert main(["evaluate", "--controller", str(file), *common, "--out", str(out_a)]) == 0
+    assert main(["evaluate", "--controller", "network", "--weights", str(file), *common,
+                 "--out", str(out_b)]) == 0  # fmt: skip
+    capsys.readouterr()
+    a, b = read_npz(out_a / "results.npz"), read_npz(out_b / "results.npz")
+    np.testing.assert_array_equal(a["t_fall"], b["t_fall"])
+    desc = read_json(out_a / "summary.json")["controller"]
+    assert desc["weights_sha256"] == hashlib.sha256(file.read_bytes()).hexdigest()
+    bad = tmp_path / "broken.npz"
+    bad.write_bytes(b"not an npz")
+    assert main(["evaluate", "--controller", str(bad), *common, "--out", str(tmp_path / "c")]) == 2
+    assert "--controller" in capsys.readouterr().err

@@ -60,13 +60,24 @@ def ignores_weights(name: str | None) -> bool:
     return name in NAMED_CONTROLLERS
 
 
+def _names_a_file(name: str | None, weights: object) -> bool:
+    """Whether ``name`` is itself a weights file (``FILE.npz``, ``network:FILE``, an existing
+    file), given without ``weights``: what ``--compare`` and ``hopper robustness`` accept."""
+    if name is None or weights is not None or name in CONTROLLER_NAMES or name in SHIPPED_WEIGHTS:
+        return False
+    return name.startswith("network:") or name.endswith(".npz") or Path(name).is_file()
+
+
 def controller_by_name(name: str | None, weights: str | os.PathLike[str] | None) -> Controller:
-    """The controller ``name`` (a weights file alone implies ``network``).
+    """The controller ``name`` (a weights file alone implies ``network``; so does a ``name``
+    that is a weights file, ``FILE.npz`` or ``network:FILE``).
 
     A weights file given with a name of :data:`NAMED_CONTROLLERS` is ignored (see
     :func:`ignores_weights`).  Raises :class:`MissingWeightsError`, :class:`UnknownControllerError`,
     or :class:`ValueError` naming the weights file if it cannot be read.
     """
+    if _names_a_file(name, weights):
+        return controller_from_spec(str(name)).controller
     if name is None and weights is not None:
         name = "network"
     if name in SHIPPED_WEIGHTS:
@@ -82,6 +93,8 @@ def controller_by_name(name: str | None, weights: str | os.PathLike[str] | None)
 
 def named_controller(name: str | None, weights: str | None) -> NamedController:
     """:func:`controller_by_name` with its label: the name, or ``KIND:STEM`` of a weights file."""
+    if _names_a_file(name, weights):
+        return controller_from_spec(str(name))
     controller = controller_by_name(name, weights)
     if name in SHIPPED_WEIGHTS:
         path = str(shipped_weights_path(name))

@@ -416,7 +416,8 @@ def add_controller_options(p: argparse.ArgumentParser, *, required: bool = True)
     p.add_argument(
         "--controller",
         required=required,
-        help=f"controller: one of {', '.join(CONTROLLER_CHOICES)} (network needs --weights)",
+        help=f"controller: one of {', '.join(CONTROLLER_CHOICES)} (network needs --weights), "
+        "or a weights file FILE.npz (the same as --controller network --weights FILE.npz)",
     )
     p.add_argument("--weights", default=None, help="weights file (.npz) of a network controller")
 
@@ -435,6 +436,9 @@ def controller_errors(option: str, name: str | None, weights: str | None) -> Ite
     except UnknownControllerError as exc:
         raise CLIError(option, name, str(exc)) from None
     except ValueError as exc:
+        # The file that could not be read: --weights, or the --controller that named one.
+        if weights is None:
+            raise CLIError(option, name, str(exc)) from None
         raise CLIError("--weights", weights, str(exc)) from None
 
 
