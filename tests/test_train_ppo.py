@@ -181,6 +181,8 @@ def test_checkpoint_selection_keeps_the_best_validated_policy(tmp_path: Path) ->
     sel = meta["selection"]
     assert [round(p["simulated_s"], 2) for p in sel["points"]] == [1.28, 2.56]
     assert sel["best"] == max(p["ros"] for p in sel["points"])
+    # One horizon: its own ROS is the score.
+    assert all(p["ros_by_horizon"] == {"1": p["ros"]} for p in sel["points"])
     assert sel["chosen"] in ("final", "best") and sel["final"] is not None
     chosen = load_controller(out / "best.npz").weights.tobytes()
     selected = load_controller(out / "selected.npz").weights.tobytes()
@@ -224,6 +226,7 @@ def test_selection_over_randomised_worlds_and_horizons(tmp_path: Path) -> None:
                                  horizons=(0.5, 1.0), criterion="com")  # fmt: skip
         hits += [np.count_nonzero(ev.success_for("com", T)) for T in (0.5, 1.0)]
     assert picker.score(c) == pytest.approx(float(np.mean(hits / 8)), abs=0)
+    assert picker.last_by_horizon == {"0.5": hits[0] / 8, "1": hits[1] / 8}
     for bad in ({"worlds": -1}, {"worlds": 9, "n": 8}, {"horizons": [0.0]}, {"horizons": "5"}):
         with pytest.raises(ConfigError) as exc:
             ppo_config_from_dict({"schedule": {"method": "ppo"}, "select": bad})

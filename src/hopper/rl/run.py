@@ -584,7 +584,8 @@ class _Picker:
         self.best = -1.0
         self.best_at = 0.0
         self.best_controller: Any = None
-        self.points: list[dict[str, float]] = []
+        self.points: list[dict[str, Any]] = []
+        self.last_by_horizon: dict[str, float] = {}
         self.out = out
 
     def score(self, controller: Any) -> float:
@@ -602,6 +603,11 @@ class _Picker:
             successes += [np.count_nonzero(ev.success_for(self.cfg.success, T))
                           for T in self.horizons]  # fmt: skip
             total += starts.shape[0]
+        # Kept per horizon, so a run's record shows what another choice of horizons would
+        # have picked among the same checkpoints.
+        self.last_by_horizon = {
+            f"{T:g}": float(k / total) for T, k in zip(self.horizons, successes, strict=True)
+        }
         return float(np.mean(successes / total))
 
     def measure(self, model: Any, record: dict[str, Any], say: Callable[[str], object]) -> None:
@@ -613,8 +619,9 @@ class _Picker:
         ros = self.score(controller)
         # The stage's wall time at the checkpoint too: validation ROS against wall time.
         self.points.append(
-            {"simulated_s": sim, "wall_s": float(record["curve"][-1]["wall_s"]), "ros": ros}
-        )
+            {"simulated_s": sim, "wall_s": float(record["curve"][-1]["wall_s"]), "ros": ros,
+             "ros_by_horizon": dict(self.last_by_horizon)}
+        )  # fmt: skip
         if ros > self.best:
             self.best, self.best_at, self.best_controller = ros, sim, controller
             save_controller(self.out / "selected.npz", controller,
