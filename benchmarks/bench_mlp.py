@@ -3,8 +3,9 @@
 ``hopper.controllers.mlp.mlp_action`` sums four hidden units' inputs side by side (four
 independent chains of additions, each in its inputs' order, so the bits are those of one unit
 at a time).  This times it against the same network evaluated one unit at a time (the form it
-had before, written out here as the baseline), in one process, on the shipped gated pair's two
-64-64 networks, over states drawn around the drops, and checks that both give the same bits.
+had before: ``mlp_action_summed(..., four=False)``), in one process, on the shipped gated
+pair's two 64-64 networks, over states drawn around the drops, and checks that both give the
+same bits.
 
     .venv/bin/python benchmarks/bench_mlp.py            # 20,000 states, best of 5 rounds
 
@@ -21,54 +22,14 @@ import time
 import numpy as np
 
 from hopper._jit import njit
-from hopper.controllers.mlp import NS_MLP_LAYERS, mlp_action
-from hopper.controllers.network import N_INPUTS
-from hopper.state import PHI, THETA, wrap_angle
+from hopper.controllers.mlp import mlp_action_summed
 from hopper.weights import load_controller, shipped_weights_path
 
 
 @njit(cache=False)
-def one_unit_at_a_time(x, w, netspec):  # type: ignore[no-untyped-def]
-    """The baseline: ``mlp_action`` with each unit's sum finished before the next one's."""
-    n_layers = int(netspec[NS_MLP_LAYERS])
-    width = N_INPUTS
-    for layer in range(n_layers):
-        width = max(width, int(netspec[NS_MLP_LAYERS + 1 + layer]))
-    cur = np.empty(width)
-    nxt = np.empty(width)
-    cur[0] = (x[1] - netspec[0]) / netspec[9]
-    cur[1] = (wrap_angle(x[THETA]) - netspec[1]) / netspec[10]
-    cur[2] = (wrap_angle(x[PHI]) - netspec[2]) / netspec[11]
-    for i in range(3, N_INPUTS):
-        cur[i] = (x[i + 1] - netspec[i]) / netspec[9 + i]
-    n_in = N_INPUTS
-    k = 0
-    for layer in range(n_layers):
-        n_out = int(netspec[NS_MLP_LAYERS + 1 + layer])
-        ib = k + n_out * n_in
-        for j in range(n_out):
-            z = 0.0
-            row = k + j * n_in
-            for i in range(n_in):
-                z += w[row + i] * cur[i]
-            nxt[j] = math.tanh(z + w[ib + j])
-        k = ib + n_out
-        cur, nxt = nxt, cur
-        n_in = n_out
-    z0 = 0.0
-    z1 = 0.0
-    for i in range(n_in):
-        z0 += w[k + i] * cur[i]
-        z1 += w[k + n_in + i] * cur[i]
-    z0 += w[k + 2 * n_in]
-    z1 += w[k + 2 * n_in + 1]
-    return min(max(z0, -1.0), 1.0), min(max(z1, -1.0), 1.0)
-
-
-@njit(cache=False)
-def _all(f, X, w, netspec, out):  # type: ignore[no-untyped-def]
+def _all(four, X, w, netspec, out):  # type: ignore[no-untyped-def]
     for b in range(X.shape[0]):
-        a0, a1 = f(X[b], w, netspec)
+        a0, a1 = mlp_action_summed(X[b], w, netspec, four)
         out[b, 0] = a0
         out[b, 1] = a1
 
@@ -89,16 +50,13 @@ def main() -> None:
     for w in (np.ascontiguousarray(w_all[:n]), np.ascontiguousarray(w_all[n:])):
         a = np.empty((len(X), 2))
         b = np.empty((len(X), 2))
-        _all(mlp_action, X, w, packed, a)
-        _all(one_unit_at_a_time, X, w, packed, b)
+        _all(True, X, w, packed, a)
+        _all(False, X, w, packed, b)
         best = {"blocked": math.inf, "one_at_a_time": math.inf}
         for _ in range(args.rounds):
-            for key, f, out in (
-                ("one_at_a_time", one_unit_at_a_time, b),
-                ("blocked", mlp_action, a),
-            ):
+            for key, four, out in (("one_at_a_time", False, b), ("blocked", True, a)):
                 t0 = time.perf_counter()
-                _all(f, X, w, packed, out)
+                _all(four, X, w, packed, out)
                 best[key] = min(best[key], time.perf_counter() - t0)
         row["networks"].append(
             {  # type: ignore[union-attr]

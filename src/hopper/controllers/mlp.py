@@ -389,6 +389,15 @@ def mlp_forward_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
 @njit(cache=True)
 def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
     """Actions ``(a0, a1)`` in ``[-1, 1]`` of one state ``x`` (12,); layout in the module doc."""
+    return mlp_action_summed(x, w, netspec, True)
+
+
+@njit(cache=True)
+def mlp_action_summed(
+    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, four: bool
+) -> tuple[float, float]:
+    """:func:`mlp_action`, its hidden units summed four at a time (``four``) or one at a time
+    (the same bits; ``benchmarks/bench_mlp.py`` times the two)."""
     n_layers = int(netspec[NS_MLP_LAYERS])
     width = N_INPUTS
     for layer in range(n_layers):
@@ -409,7 +418,7 @@ def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float
         # inputs (so the bits are those of one unit at a time), which the CPU overlaps instead of
         # waiting on one chain of dependent additions (about 1.7x faster for 64-unit layers).
         j = 0
-        while j + 4 <= n_out:
+        while four and j + 4 <= n_out:
             r0 = k + j * n_in
             r1 = r0 + n_in
             r2 = r1 + n_in
