@@ -321,3 +321,29 @@ def test_the_recovery_configuration_is_valid() -> None:
     cfg = ppo_config_from_dict(read_toml(Path(SMOKE).with_name("ppo_recovery.toml")))
     inner = cfg.ppo.inner_controller()
     assert inner is not None and inner.gate == 2.0 and cfg.ppo.reset_noise
+
+
+def test_final_evaluation_says_how_far_along() -> None:
+    """The final evaluation reports its progress through ``log`` (a log file, not only a
+    terminal, shows it moving), at most every ``progress_seconds``; none at a long period."""
+    from hopper.controllers import make_controller
+    from hopper.evalset import first_frozen_starts
+    from hopper.params import ModelParams
+    from hopper.rl.run import _final_evaluations
+
+    cfg = ppo_config_from_dict(
+        {"schedule": {"method": "ppo"}, "eval": {"n": 6, "horizons": [0.2], "dt": 5e-4}}
+    )
+    states = first_frozen_starts(6, ModelParams()).states
+    both = {"a": make_controller("raibert"), "b": make_controller("none")}
+    lines: list[str] = []
+    evals = _final_evaluations(cfg, both, states, ModelParams(), None, say=lines.append,
+                               progress_seconds=0.0)  # fmt: skip
+    assert set(evals) == {"a", "b"} and all(e.t_fall.shape == (6,) for e in evals.values())
+    assert lines and all(line.startswith("evaluate: ") for line in lines)
+    assert any(line.startswith("evaluate: a: 6 of 6 starts (100%)") for line in lines)
+    assert lines[-1].startswith("evaluate: b: 6 of 6 starts (100%)")
+    quiet: list[str] = []
+    _final_evaluations(cfg, both, states, ModelParams(), None, say=quiet.append,
+                       progress_seconds=1e9)  # fmt: skip
+    assert quiet == []

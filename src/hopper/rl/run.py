@@ -466,7 +466,7 @@ def run_ppo(
         else f"adaptive, rtol {cfg.eval.rtol:g}, atol {cfg.eval.atol:g}"
     )
     say(f"evaluate: {cfg.eval.n} frozen starts, {numerics}, under {cfg.eval.success}")
-    report = _evaluate(cfg, controller, record, out)
+    report = _evaluate(cfg, controller, record, out, say=say, progress_seconds=progress_seconds)
     return report
 
 
@@ -664,10 +664,53 @@ def _short(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k != "curve"}
 
 
-def _evaluate(
-    cfg: PPORunConfig, controller: Any, record: dict[str, Any], out: Path
+def _final_evaluations(
+    cfg: PPORunConfig,
+    controllers: dict[str, Any],
+    states: np.ndarray,
+    model: Any,
+    world: Any,
+    *,
+    say: Callable[[str], object],
+    progress_seconds: float,
 ) -> dict[str, Any]:
-    from hopper.analysis.ros import compare_evaluations, evaluate_controller, json_ready
+    """``eval``'s evaluation of each controller on ``states``; ``say`` gets how far along at
+    most every ``progress_seconds``, so a log file, not only a terminal, shows it moving."""
+    from hopper.analysis.ros import evaluate_controller
+
+    t0 = time.monotonic()
+    n = states.shape[0]
+    evals = {}
+    for name, c in controllers.items():
+        done = [0.0, time.monotonic()]
+
+        def advance(k: int, name: str = name, done: list[float] = done) -> None:
+            done[0] += k
+            if time.monotonic() - done[1] >= progress_seconds:
+                done[1] = time.monotonic()
+                say(f"evaluate: {name}: {int(done[0])} of {n} starts "
+                    f"({100 * done[0] / n:.0f}%), {time.monotonic() - t0:.0f} s")  # fmt: skip
+
+        evals[name] = evaluate_controller(
+            c, states, model=model, world=world, dt=cfg.eval.dt, horizons=cfg.eval.horizons,
+            threads=0, criterion=cfg.eval.success, progress=advance,
+            **cfg.eval.integrator_options(),
+        )  # fmt: skip
+    return evals
+
+
+def _evaluate(
+    cfg: PPORunConfig,
+    controller: Any,
+    record: dict[str, Any],
+    out: Path,
+    *,
+    say: Callable[[str], object] = lambda _msg: None,
+    progress_seconds: float = 30.0,
+) -> dict[str, Any]:
+    """The final evaluation of the trained and of Raibert's controller on the first
+    ``eval.n`` frozen starts, and the report."""
+    from hopper.analysis.ros import compare_evaluations, json_ready
     from hopper.controllers import make_controller
     from hopper.evalset import first_frozen_starts
     from hopper.io import provenance, write_json
@@ -677,12 +720,10 @@ def _evaluate(
     starts = first_frozen_starts(cfg.eval.n, model)
     states, source = starts.states, starts.describe()
     t0 = time.monotonic()
-    evals = {}
-    for name, c in (("learned", controller), ("raibert", make_controller("raibert"))):
-        evals[name] = evaluate_controller(
-            c, states, model=model, world=world, dt=cfg.eval.dt, horizons=cfg.eval.horizons,
-            threads=0, criterion=cfg.eval.success, **cfg.eval.integrator_options(),
-        )  # fmt: skip
+    evals = _final_evaluations(
+        cfg, {"learned": controller, "raibert": make_controller("raibert")}, states, model, world,
+        say=say, progress_seconds=progress_seconds,
+    )  # fmt: skip
     report = {
         "format": "hopper-train-report-1",
         "method": "ppo",
