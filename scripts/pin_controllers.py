@@ -11,7 +11,8 @@ plant), explain the change and re-run::
 Measurement: 40 starts (every 250th of the 10,000, indices 0, 250, ..., 9750), RK4 at
 dt = 1e-4 s, T = 5 s, the ``tedrake`` plant, the paper's fall (the COM reaches the ground).
 Recorded per controller: the number of starts that do not fall, the fall times and their sum
-(the checksum), and the SHA-256 of the weight file.
+(the checksum), the sum of the 40 final states (the state at T, or at the fall), and the
+SHA-256 of the weight file.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ def measure(name: str) -> dict[str, Any]:
         "successes": int(np.count_nonzero(~fell)),
         "t_fall_sum": float(t_fall.sum()),
         "t_fall": [float(t) for t in t_fall],
+        # Where every pinned start survives (robust), the fall times alone pin nothing: the
+        # states at the end (or at the fall) do.
+        "final_state_sum": float(np.sum(np.asarray(r.final_state, dtype=np.float64))),
         "weights_sha256": weights_sha256,
     }
 

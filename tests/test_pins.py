@@ -77,6 +77,12 @@ def test_shipped_controller_matches_its_pin(pins: dict[str, Any], name: str) -> 
             f"fall times differ at {changed.size} of {t.size} starts (sum {got['t_fall_sum']:.9f}"
             f" s, pinned {pin['t_fall_sum']:.9f} s)"
         )
+    # The states at the end pin a controller whose pinned starts all survive (robust).
+    if not np.isclose(got["final_state_sum"], pin["final_state_sum"], rtol=1e-9, atol=1e-9):
+        problems.append(
+            f"the final states differ (sum {got['final_state_sum']!r}, pinned "
+            f"{pin['final_state_sum']!r})"
+        )
     if problems:
         pytest.fail(f"{name} on the pinned starts: {'; '.join(problems)}; {RERUN}")
     assert got["t_fall_sum"] == pytest.approx(pin["t_fall_sum"], abs=1e-7)
