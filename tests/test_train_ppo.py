@@ -226,7 +226,7 @@ def test_selection_over_randomised_worlds_and_horizons(tmp_path: Path) -> None:
                                  horizons=(0.5, 1.0), criterion="com")  # fmt: skip
         hits += [np.count_nonzero(ev.success_for("com", T)) for T in (0.5, 1.0)]
     assert picker.score(c) == pytest.approx(float(np.mean(hits / 8)), abs=0)
-    assert picker.last_by_horizon == {"0.5": hits[0] / 8, "1": hits[1] / 8}
+    assert picker.by_horizon(c) == {"0.5": hits[0] / 8, "1": hits[1] / 8}
     for bad in ({"worlds": -1}, {"worlds": 9, "n": 8}, {"horizons": [0.0]}, {"horizons": "5"}):
         with pytest.raises(ConfigError) as exc:
             ppo_config_from_dict({"schedule": {"method": "ppo"}, "select": bad})

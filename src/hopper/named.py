@@ -60,12 +60,21 @@ def ignores_weights(name: str | None) -> bool:
     return name in NAMED_CONTROLLERS
 
 
+def _weights_spec(spec: str) -> str | None:
+    """The weights file ``spec`` names (``FILE.npz``, ``network:FILE``, an existing file), or
+    None if it names none."""
+    path = spec.split(":", 1)[1] if spec.startswith("network:") else spec
+    if spec.startswith("network:") or path.endswith(".npz") or Path(path).is_file():
+        return path
+    return None
+
+
 def _names_a_file(name: str | None, weights: object) -> bool:
-    """Whether ``name`` is itself a weights file (``FILE.npz``, ``network:FILE``, an existing
-    file), given without ``weights``: what ``--compare`` and ``hopper robustness`` accept."""
+    """Whether ``name`` is itself a weights file, given without ``weights``: what
+    ``--compare`` and ``hopper robustness`` accept."""
     if name is None or weights is not None or name in CONTROLLER_NAMES or name in SHIPPED_WEIGHTS:
         return False
-    return name.startswith("network:") or name.endswith(".npz") or Path(name).is_file()
+    return _weights_spec(name) is not None
 
 
 def controller_by_name(name: str | None, weights: str | os.PathLike[str] | None) -> Controller:
@@ -113,12 +122,12 @@ def controller_from_spec(text: str) -> NamedController:
     saying what is allowed if ``text`` is neither.
     """
     spec = text.strip()
-    path = spec.split(":", 1)[1] if spec.startswith("network:") else spec
     if spec in SHIPPED_WEIGHTS:
         return named_controller(spec, None)
     if spec in CONTROLLER_NAMES:
         return NamedController(make_controller(spec), spec)
-    if spec.startswith("network:") or path.endswith(".npz") or Path(path).is_file():
+    path = _weights_spec(spec)
+    if path is not None:
         controller = load_controller(path)
         return NamedController(controller, f"network:{Path(path).stem}", path, file_sha256(path))
     raise UnknownControllerError(

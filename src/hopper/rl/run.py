@@ -585,12 +585,17 @@ class _Picker:
         self.best_at = 0.0
         self.best_controller: Any = None
         self.points: list[dict[str, Any]] = []
-        self.last_by_horizon: dict[str, float] = {}
         self.out = out
 
     def score(self, controller: Any) -> float:
         """The ROS under ``success`` pooled over the validation worlds' drops, averaged over
         the horizons."""
+        return _mean_score(self.by_horizon(controller))
+
+    def by_horizon(self, controller: Any) -> dict[str, float]:
+        """The pooled ROS at each horizon (keyed ``f"{T:g}"``); :meth:`score` is their mean.
+        Kept per horizon in the record, so a run shows what another choice of horizons would
+        have picked among the same checkpoints."""
         from hopper.analysis.ros import evaluate_controller
 
         successes = np.zeros(len(self.horizons))
@@ -603,12 +608,7 @@ class _Picker:
             successes += [np.count_nonzero(ev.success_for(self.cfg.success, T))
                           for T in self.horizons]  # fmt: skip
             total += starts.shape[0]
-        # Kept per horizon, so a run's record shows what another choice of horizons would
-        # have picked among the same checkpoints.
-        self.last_by_horizon = {
-            f"{T:g}": float(k / total) for T, k in zip(self.horizons, successes, strict=True)
-        }
-        return float(np.mean(successes / total))
+        return {f"{T:g}": float(k / total) for T, k in zip(self.horizons, successes, strict=True)}
 
     def measure(self, model: Any, record: dict[str, Any], say: Callable[[str], object]) -> None:
         from hopper.rl.ppo import export_controller
@@ -616,11 +616,12 @@ class _Picker:
 
         sim = float(record["curve"][-1]["simulated_s"])
         controller = self.export.apply(export_controller(model, record))
-        ros = self.score(controller)
+        by_horizon = self.by_horizon(controller)
+        ros = _mean_score(by_horizon)
         # The stage's wall time at the checkpoint too: validation ROS against wall time.
         self.points.append(
             {"simulated_s": sim, "wall_s": float(record["curve"][-1]["wall_s"]), "ros": ros,
-             "ros_by_horizon": dict(self.last_by_horizon)}
+             "ros_by_horizon": by_horizon}
         )  # fmt: skip
         if ros > self.best:
             self.best, self.best_at, self.best_controller = ros, sim, controller
@@ -658,6 +659,11 @@ def training_totals(training: Mapping[str, Any]) -> dict[str, float]:
         key: sum(float(st[key]) for st in stages)
         for key in ("simulated_seconds", "wall_s", "episodes", "env_steps")
     }
+
+
+def _mean_score(by_horizon: dict[str, float]) -> float:
+    """The selection score: the mean of the per-horizon ROS (in the horizons' order)."""
+    return float(np.mean(np.array(list(by_horizon.values()))))
 
 
 def _short(record: dict[str, Any]) -> dict[str, Any]:
