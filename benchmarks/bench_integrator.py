@@ -2,7 +2,9 @@
 
 For each controller, the same frozen-set starts (T = 5 s, one thread, so that CPU seconds are
 the simulator's) are evaluated with the adaptive integrator at its defaults and with RK4 at
-dt = 1e-4 s, alternating in one run; CPU time is ``time.process_time``.  The simulated seconds
+dt = 1e-4 s, alternating in one run (``--blocks`` blocks of the starts, every setting on each
+block in a rotating order, so that the shared machine's drift falls on all settings alike);
+CPU time is ``time.process_time``.  The simulated seconds
 are ``sum(min(t_fall, T))``.  A separate ``simulate`` of the same starts with the adaptive
 integrator gives the mean accepted step and the vector-field evaluations per simulated second
 (RK4: 4 / dt = 40,000 per simulated second, step 1e-4 s).
@@ -52,7 +54,13 @@ def main() -> None:
         "--controllers", default=",".join(name for name, _ in DEFAULT),
         help="comma-separated subset of: " + ", ".join(name for name, _ in DEFAULT),
     )  # fmt: skip
+    ap.add_argument(
+        "--blocks", type=int, default=8,
+        help="the starts are timed in this many blocks, the settings alternating on each",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.blocks < 1:
+        ap.error(f"--blocks: {args.blocks}; must be a positive count")
     chosen = [name.strip() for name in args.controllers.split(",") if name.strip()]
     known = dict(DEFAULT)
     for name in chosen:
@@ -78,16 +86,28 @@ def main() -> None:
             key = ":".join(f"{float(v):g}" for v in text.split(":"))
             kw = {"integrator": "adaptive", "adaptive": tol}
             settings.append((f"adaptive {key}", f"speed_ratio {key}", kw))
-        for label, _, kw in (*settings, ("rk4", "", {})):
-            t0 = time.process_time()
-            ev = evaluate_controller(c, X, horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]
-            cpu = time.process_time() - t0
-            sim_s = float(np.minimum(ev.t_fall, T).sum())
+        runs = [*settings, ("rk4", "", {})]
+        cpu = {label: 0.0 for label, _, _ in runs}
+        t_fall: dict[str, list[np.ndarray]] = {label: [] for label, _, _ in runs}
+        success: dict[str, list[np.ndarray]] = {label: [] for label, _, _ in runs}
+        # Block by block, every setting on the same block in a rotating order, so that a drift
+        # of the shared machine's speed during the run falls on all settings alike.
+        for i, block in enumerate(np.array_split(np.arange(n), min(args.blocks, n))):
+            for j in range(len(runs)):
+                label, _, kw = runs[(i + j) % len(runs)]
+                t0 = time.process_time()
+                ev = evaluate_controller(c, X[block], horizons=(T,), threads=1, **kw)  # type: ignore[arg-type]
+                cpu[label] += time.process_time() - t0
+                t_fall[label].append(ev.t_fall)
+                success[label].append(ev.success[0])
+        for label, _, _ in runs:
+            falls = np.concatenate(t_fall[label])
+            sim_s = float(np.minimum(falls, T).sum())
             row[label] = {
-                "cpu_s": cpu,
+                "cpu_s": cpu[label],
                 "simulated_s": sim_s,
-                "sim_s_per_cpu_s": sim_s / cpu,
-                "ros": float(ev.summary()["ros"]),
+                "sim_s_per_cpu_s": sim_s / cpu[label],
+                "ros": float(np.concatenate(success[label]).mean()),
             }
         r = row["rk4"]
         for label, key, _ in settings:
