@@ -524,3 +524,33 @@ def test_controller_option_takes_a_weights_file(
     bad.write_bytes(b"not an npz")
     assert main(["evaluate", "--controller", str(bad), *common, "--out", str(tmp_path / "c")]) == 2
     assert "--controller" in capsys.readouterr().err
+
+
+def test_cli_integrator_defaults_to_adaptive_and_a_step_selects_rk4(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``hopper evaluate`` integrates by events unless ``--dt`` (alone) or ``--integrator rk4``
+    asks for the fixed step; each run records its numerics and matches the library's run."""
+    from hopper.io import read_json, read_npz
+
+    X = random_starts(4, 0, MODEL).states  # --n 4: seed 0's draw
+    c = make_controller("raibert")
+    common = ["evaluate", "--controller", "raibert", "--n", "4", "--horizons", "1",
+              "--workers", "1"]  # fmt: skip
+    cases = [
+        ([], {"integrator": "adaptive"}),
+        (["--dt", "5e-4"], {"integrator": "rk4", "dt": 5e-4}),
+        (["--integrator", "rk4"], {"integrator": "rk4", "dt": 1e-4}),
+        (["--dt", "5e-4", "--integrator", "adaptive"], {"integrator": "adaptive", "dt": 5e-4}),
+    ]
+    for i, (extra, kw) in enumerate(cases):
+        out = tmp_path / f"run{i}"
+        assert main([*common, *extra, "--out", str(out)]) == 0, extra
+        capsys.readouterr()
+        numerics = read_json(out / "summary.json")["numerics"]
+        assert numerics["integrator"] == kw["integrator"], extra
+        ref = evaluate_controller(c, X, horizons=(1.0,), threads=1, **kw)
+        got = read_npz(out / "results.npz")["t_fall"]
+        np.testing.assert_array_equal(np.minimum(got, 1.0), np.minimum(ref.t_fall, 1.0))
+    assert main([*common, "--dt", "5e-4", "--rtol", "1e-8"]) == 2
+    assert "--rtol 1e-08: applies to --integrator adaptive only" in capsys.readouterr().err

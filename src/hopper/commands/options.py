@@ -49,6 +49,12 @@ from hopper.weights import SHIPPED_WEIGHTS
 
 #: Default step for measurements: the accuracy reference of model.md §9.
 DEFAULT_DT = 1e-4
+#: The integrator of ``simulate``, ``strobe``, ``evaluate``, ``map`` and ``report`` when
+#: neither ``--integrator`` nor ``--dt`` names one: the event-locating Dormand-Prince 5(4) at
+#: its default tolerances, at least as accurate as RK4 at dt = 1e-4 on 1,000 frozen starts of
+#: raibert, paper-learned and learned, and about 5-6.5 times as fast (benchmarks/README.md,
+#: "Adaptive integrator").  The other commands keep ``rk4``.
+DEFAULT_INTEGRATOR = "adaptive"
 
 
 # --------------------------------------------------------------------------- controllers
@@ -131,13 +137,29 @@ def parse_horizons(text: str | None, option: str = "--horizons") -> tuple[float,
     return tuple(out)
 
 
-def add_numerics_options(p: argparse.ArgumentParser) -> None:
+class _StepOption(argparse.Action):
+    """``--dt``: its value, and the note that it was given (alone, it selects RK4)."""
+
+    def __call__(  # type: ignore[override]
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: float,
+        option_string: str | None = None,
+    ) -> None:  # fmt: skip
+        setattr(namespace, self.dest, values)
+        namespace.dt_given = True
+
+
+def add_step_option(p: argparse.ArgumentParser, *, what: str) -> None:
+    """``--dt``, for commands whose integrator defaults to :data:`DEFAULT_INTEGRATOR`."""
     p.add_argument(
-        "--dt", type=float, default=DEFAULT_DT,
-        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference); with "
-        "--integrator adaptive only the grid of the horizons and of recorded samples",
+        "--dt", type=float, default=DEFAULT_DT, action=_StepOption,
+        help=f"RK4 step [s] (default: {DEFAULT_DT:g}, the accuracy reference); given without "
+        f"--integrator it selects rk4; under adaptive only the grid of {what}",
     )  # fmt: skip
-    add_integrator_options(p)
+
+
+def add_numerics_options(p: argparse.ArgumentParser) -> None:
+    add_step_option(p, what="the horizons and of recorded samples")
+    add_integrator_options(p, default=DEFAULT_INTEGRATOR)
     add_workers_option(p)
     p.add_argument(
         "--backend",
@@ -154,13 +176,18 @@ def add_numerics_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_integrator_options(p: argparse.ArgumentParser) -> None:
+def add_integrator_options(p: argparse.ArgumentParser, *, default: str = "rk4") -> None:
     """``--integrator``, ``--rtol``, ``--atol``, ``--max-step`` (read by
-    :func:`integrator_options`)."""
+    :func:`integrator_options`); ``default``: the integrator when none of them, nor a ``--dt``
+    of :func:`add_step_option`, is given."""
+    p.set_defaults(integrator_default=default)
+    chosen = {"rk4": " (default)" if default == "rk4" else "",
+              "adaptive": " (default)" if default == "adaptive" else ""}  # fmt: skip
     p.add_argument(
-        "--integrator", choices=("rk4", "adaptive"), default="rk4",
-        help="rk4 (default): fixed step --dt; adaptive: error-controlled Dormand-Prince 5(4) "
-        "that stops exactly at every contact and switch (--rtol, --atol, --max-step)",
+        "--integrator", choices=("rk4", "adaptive"), default=None,
+        help=f"rk4{chosen['rk4']}: fixed step --dt; adaptive{chosen['adaptive']}: "
+        "error-controlled Dormand-Prince 5(4) that stops exactly at every contact and switch "
+        "(--rtol, --atol, --max-step)",
     )  # fmt: skip
     p.add_argument(
         "--rtol", type=float, default=None,
@@ -196,9 +223,24 @@ def simulation_backend(args: argparse.Namespace) -> Iterator[Simulator | None]:
         yield backend.simulate
 
 
+def resolve_integrator(args: argparse.Namespace) -> str:
+    """``args.integrator``, set when the command line left it out: ``rk4`` if ``--dt`` is
+    given (a step asks for the fixed-step scheme), else the command's default."""
+    name = getattr(args, "integrator", None)
+    if name is None:
+        name = (
+            "rk4"
+            if getattr(args, "dt_given", False)
+            else getattr(args, "integrator_default", "rk4")
+        )
+        if hasattr(args, "integrator"):
+            args.integrator = name
+    return str(name)
+
+
 def integrator_options(args: argparse.Namespace) -> dict[str, Any]:
     """The ``integrator``, ``rtol``, ``atol``, ``max_step`` keywords the options ask for."""
-    integrator = getattr(args, "integrator", "rk4")
+    integrator = resolve_integrator(args)
     out: dict[str, Any] = {"integrator": integrator}
     for opt, name in (("--rtol", "rtol"), ("--atol", "atol"), ("--max-step", "max_step")):
         v = getattr(args, name, None)
@@ -314,10 +356,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         help="hip angle phi - theta [rad]; the paper draws it from [-pi/2 + 0.25, pi/2 - 0.25]",
     )  # fmt: skip
     p.add_argument("--horizon", type=float, default=5.0, help="simulated time T [s] (default: 5)")
-    p.add_argument(
-        "--dt", type=float, default=1e-4, help="RK4 step [s]; T must be a multiple (default: 1e-4)"
-    )
-    add_integrator_options(p)
+    add_step_option(p, what="the recorded samples; T must be a multiple")
+    add_integrator_options(p, default=DEFAULT_INTEGRATOR)
     add_model_options(p)
     p.add_argument(
         "--interval", type=float, default=0.1,
