@@ -153,7 +153,7 @@ def test_pinned_start_reproduces_drop_states() -> None:
 @pytest.mark.parametrize(("control_dt", "sim_dt"), [(1e-3, 1e-4), (5e-3, 2.5e-4)])
 @pytest.mark.parametrize(("phi", "alpha"), [(0.3, -0.6), (0.0, 0.0)])
 def test_zero_controls_match_the_simulator(control_dt, sim_dt, phi, alpha) -> None:
-    env = RaibertHopperEnv(control_dt=control_dt, sim_dt=sim_dt)
+    env = RaibertHopperEnv(control_dt=control_dt, sim_dt=sim_dt, integrator="rk4")
     zero = env.config.action_from_controls(np.zeros(2))
     np.testing.assert_array_equal(env.config.controls_from_action(zero), [0.0, 0.0])
     env.reset(options={"body_angle": phi, "hip_angle": alpha})
@@ -180,7 +180,7 @@ def test_zero_controls_match_the_simulator(control_dt, sim_dt, phi, alpha) -> No
 def test_held_actions_give_the_simulator_bits() -> None:
     # A constant action over many control steps is the same ODE as HeldControls over the
     # whole stretch: the same RK4 steps, so the same bits.
-    env = RaibertHopperEnv(control_dt=2e-3)
+    env = RaibertHopperEnv(control_dt=2e-3, integrator="rk4")
     action = np.array([0.1, -0.4], dtype=np.float32)
     u = env.config.controls_from_action(action)
     env.reset(options={"body_angle": 0.05, "hip_angle": 0.02})
@@ -193,7 +193,7 @@ def test_held_actions_give_the_simulator_bits() -> None:
 
 
 def test_episode_ends_and_refuses_further_steps() -> None:
-    env = RaibertHopperEnv(control_dt=0.01, horizon=0.2)
+    env = RaibertHopperEnv(control_dt=0.01, horizon=0.2, integrator="rk4")
     env.reset(seed=0)
     for k in range(20):
         _, _, term, trunc, info = env.step(np.zeros(2, dtype=np.float32))
@@ -319,7 +319,7 @@ def test_rollout_policy_matches_single_env_and_simulator() -> None:
     phi = np.array([0.3, 0.0, -1.0, 0.1])
     alpha = np.array([-0.6, 0.0, 0.4, 0.1])
     X = drop_states(phi, alpha)
-    cfg = HopperEnvConfig(control_dt=5e-3, horizon=1.5)
+    cfg = HopperEnvConfig(control_dt=5e-3, horizon=1.5, integrator="rk4")
 
     def policy(obs):
         # A simple deterministic feedback on body angle and rate, inside [-1, 1].

@@ -1,5 +1,5 @@
-"""The environment under either integrator: ``rk4`` (the default, unchanged bits) and the
-event-locating ``adaptive`` one, checked against RK4 at a step a hundred times finer."""
+"""The environment under either integrator: the event-locating ``adaptive`` one (the default),
+checked against RK4 at a step a hundred times finer, and ``rk4`` (its bits unchanged)."""
 
 from __future__ import annotations
 
@@ -31,21 +31,22 @@ def _episode(env: RaibertHopperEnv, action: np.ndarray, steps: int) -> tuple[flo
     return total, info
 
 
-def test_default_is_rk4_and_is_recorded() -> None:
+def test_default_is_adaptive_and_is_recorded() -> None:
     cfg = HopperEnvConfig()
-    assert cfg.integrator == "rk4" and cfg.adaptive_settings is None
-    d = cfg.to_dict()
-    assert d["integrator"] == "rk4" and d["adaptive"] is None
-    a = HopperEnvConfig(integrator="adaptive").to_dict()
+    assert cfg.integrator == "adaptive" and cfg.adaptive_settings == AdaptiveSettings()
+    a = cfg.to_dict()
     assert a["integrator"] == "adaptive"
     assert a["adaptive"] == AdaptiveSettings().to_dict()
+    assert RaibertHopperEnv().config.integrator == "adaptive"
+    d = HopperEnvConfig(integrator="rk4").to_dict()
+    assert d["integrator"] == "rk4" and d["adaptive"] is None
 
 
 def test_bad_integrator_settings_are_refused() -> None:
     with pytest.raises(ValueError, match="integrator='euler'; allowed: rk4, adaptive"):
         HopperEnvConfig(integrator="euler")
     with pytest.raises(ValueError, match="apply to integrator='adaptive' only"):
-        HopperEnvConfig(adaptive=AdaptiveSettings())
+        HopperEnvConfig(integrator="rk4", adaptive=AdaptiveSettings())
     with pytest.raises(TypeError, match="AdaptiveSettings"):
         HopperEnvConfig(integrator="adaptive", adaptive={"rtol": 1e-6})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="integrator='midpoint'"):
@@ -100,8 +101,8 @@ def test_adaptive_held_actions_are_more_accurate_than_rk4_at_its_step() -> None:
 
 
 def test_rk4_environment_keeps_its_bits() -> None:
-    # The default passes nothing new to the simulator: a held action gives HeldControls' bits.
-    env = RaibertHopperEnv(control_dt=2e-3)
+    # RK4 passes nothing new to the simulator: a held action gives HeldControls' bits.
+    env = RaibertHopperEnv(control_dt=2e-3, integrator="rk4")
     action = np.array([0.1, -0.4], dtype=np.float32)
     env.reset(options={"body_angle": 0.05, "hip_angle": 0.02})
     for _ in range(50):

@@ -32,7 +32,7 @@ def test_batch_steps_give_the_bits_of_one_simulation(world: World) -> None:
     """Ten control steps of zero action in the environment = one 0.1 s run of the kernel with
     the same world (the pushes fall on control steps, which are RK4 step boundaries)."""
     model = ModelParams()
-    cfg = HopperEnvConfig(control_dt=0.01, sim_dt=5e-4, horizon=1.0, world=world)
+    cfg = HopperEnvConfig(control_dt=0.01, sim_dt=5e-4, horizon=1.0, world=world, integrator="rk4")
     x0 = drop_states(np.array([0.2, -0.4]), np.array([0.1, 0.3]), model)
     x0[:, 0] += 0.75  # over a raised cell
     x0[:, 11] += 0.75
@@ -91,7 +91,9 @@ def test_a_randomised_row_steps_its_own_plant() -> None:
     """The row's packed plant is what the kernel integrates: stepping it in the environment
     equals a direct simulation with that plant and terrain."""
     rnd = Randomization(plant_fraction=0.2, terrain_probability=1.0)
-    cfg = HopperEnvConfig(control_dt=0.01, sim_dt=5e-4, horizon=2.0, randomize=rnd)
+    cfg = HopperEnvConfig(
+        control_dt=0.01, sim_dt=5e-4, horizon=2.0, randomize=rnd, integrator="rk4"
+    )
     env = RaibertHopperEnv(config=cfg)
     env.reset(seed=4)
     row = env._batch.plant(0)

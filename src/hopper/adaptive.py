@@ -98,6 +98,12 @@ from hopper.world import ground_height
 
 #: Integrators of :func:`hopper.integrate.simulate`.
 INTEGRATORS = ("rk4", "adaptive")
+#: The integrator of the environment and of the commands that simulate, evaluate and map
+#: (``hopper.commands.options``) unless told otherwise: this one, at :class:`AdaptiveSettings`'
+#: defaults, at least as accurate as RK4 at dt = 1e-4 s on 1,000 frozen starts of raibert,
+#: paper-learned and learned and about 5-6.5 times as fast (benchmarks/README.md, "Adaptive
+#: integrator").  The library's functions keep ``rk4`` as their default.
+DEFAULT_INTEGRATOR = "adaptive"
 
 # Causes (mirrored in hopper.integrate.CAUSE_NAMES).
 _CAUSE_NONE = 0

@@ -38,6 +38,7 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.controllers import Controller
 from hopper.evalset import frozen_starts
 from hopper.initial_conditions import BODY_ANGLE_RANGE, HIP_ANGLE_RANGE
@@ -49,12 +50,6 @@ from hopper.weights import SHIPPED_WEIGHTS
 
 #: Default step for measurements: the accuracy reference of model.md §9.
 DEFAULT_DT = 1e-4
-#: The integrator of ``simulate``, ``strobe``, ``evaluate``, ``map`` and ``report`` when
-#: neither ``--integrator`` nor ``--dt`` names one: the event-locating Dormand-Prince 5(4) at
-#: its default tolerances, at least as accurate as RK4 at dt = 1e-4 on 1,000 frozen starts of
-#: raibert, paper-learned and learned, and about 5-6.5 times as fast (benchmarks/README.md,
-#: "Adaptive integrator").  The other commands keep ``rk4``.
-DEFAULT_INTEGRATOR = "adaptive"
 
 
 # --------------------------------------------------------------------------- controllers

@@ -70,7 +70,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from hopper.adaptive import INTEGRATORS, AdaptiveSettings
+from hopper.adaptive import DEFAULT_INTEGRATOR, INTEGRATORS, AdaptiveSettings
 from hopper.controllers import NetworkSpec
 from hopper.controllers.network import INPUT_NAMES, INPUT_STATE_INDEX
 from hopper.controllers.ranges import centre_half
@@ -139,9 +139,10 @@ class HopperEnvConfig:
     control_dt : control step [s]: the action is held this long (default 1 ms).
     sim_dt : RK4 step of the simulator [s]; must divide ``control_dt`` (under ``adaptive``,
         only the grid of the control steps).
-    integrator : ``"rk4"`` (fixed step ``sim_dt``, the default) or ``"adaptive"`` (the
+    integrator : ``"adaptive"`` (the default, :data:`hopper.adaptive.DEFAULT_INTEGRATOR`: the
         event-locating Dormand-Prince 5(4) of :mod:`hopper.adaptive`, restarted at every
-        control step, whose instants are exact step boundaries).
+        control step, whose instants are exact step boundaries) or ``"rk4"`` (fixed step
+        ``sim_dt``).
     adaptive : its settings (:class:`hopper.adaptive.AdaptiveSettings`; None: the defaults).
     horizon : episode length [s] before truncation (paper §3: T = 5 s); a whole number of
         control steps.
@@ -168,7 +169,7 @@ class HopperEnvConfig:
 
     control_dt: float = field(default=1e-3, metadata={"unit": "s"})
     sim_dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
-    integrator: str = field(default="rk4", metadata={"doc": "rk4 or adaptive"})
+    integrator: str = field(default=DEFAULT_INTEGRATOR, metadata={"doc": "rk4 or adaptive"})
     adaptive: AdaptiveSettings | None = None
     horizon: float = field(default=5.0, metadata={"unit": "s", "source": "paper §3"})
     preset: str = "tedrake"
@@ -683,7 +684,7 @@ class RaibertHopperEnv(gym.Env[np.ndarray, np.ndarray]):
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
         terminate_on: str = "com",
         upright_bonus: float = 0.0,
-        integrator: str = "rk4",
+        integrator: str = DEFAULT_INTEGRATOR,
         config: HopperEnvConfig | None = None,
         render_mode: str | None = None,
     ) -> None:

@@ -31,6 +31,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.controllers import NetworkSpec
 from hopper.gym.env import (
     _DEFAULT_SPEC,
@@ -142,7 +143,7 @@ class RaibertHopperVectorEnv(VectorEnv):  # type: ignore[misc]
         u1_range: tuple[float, float] = _DEFAULT_SPEC.u1_range,
         terminate_on: str = "com",
         upright_bonus: float = 0.0,
-        integrator: str = "rk4",
+        integrator: str = DEFAULT_INTEGRATOR,
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode={render_mode!r} is not supported; allowed: None")
