@@ -22,14 +22,15 @@ import time
 import numpy as np
 
 from hopper._jit import njit
-from hopper.controllers.mlp import mlp_action_summed
+from hopper.controllers.mlp import mlp_action_summed, mlp_scratch_size
 from hopper.weights import load_controller, shipped_weights_path
 
 
 @njit(cache=False)
 def _all(four, X, w, netspec, out):  # type: ignore[no-untyped-def]
+    scratch = np.empty(mlp_scratch_size(netspec))
     for b in range(X.shape[0]):
-        a0, a1 = mlp_action_summed(X[b], w, netspec, four)
+        a0, a1 = mlp_action_summed(X[b], w, netspec, four, scratch)
         out[b, 0] = a0
         out[b, 1] = a1
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hopper.controllers import HeldControls, MlpController, MlpSpec, controls
-from hopper.controllers.mlp import mlp_action, mlp_actions_numpy
+from hopper.controllers.mlp import mlp_action, mlp_actions_numpy, mlp_scratch_size
 from hopper.initial_conditions import sample_starts
 from hopper.integrate import simulate
 from hopper.params import ModelParams
@@ -97,7 +97,8 @@ def test_kernel_sums_each_unit_in_input_order(hidden: tuple[int, ...]) -> None:
             cur = nxt
         ref[b] = [min(max(v, -1.0), 1.0) for v in cur]
     packed = c.netspec_array()
-    kernel = np.array([mlp_action(x, c.weights[0], packed) for x in X])
+    scratch = np.full(mlp_scratch_size(packed), np.nan)  # the kernel overwrites what it reads
+    kernel = np.array([mlp_action(x, c.weights[0], packed, scratch) for x in X])
     np.testing.assert_array_equal(kernel, ref)
 
 

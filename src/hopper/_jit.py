@@ -82,6 +82,20 @@ if _cache_dir is not None:
     numba.config.CACHE_DIR = _cache_dir  # type: ignore[attr-defined]
 
 
+def njit_noalloc(fn: Any = None, **options: Any) -> Any:
+    """``numba.njit(cache=True)`` for a kernel function that allocates no array (views of its
+    arguments are fine): numba's reference counting (NRT) is switched off in it, so the arrays
+    passed to it and to the functions it calls cost no atomic increments and decrements.  In
+    the adaptive integrator those were half of the CPU time (``NRT_decref`` under ``perf``);
+    the arithmetic, and so every bit of the results, is the same.  A function that allocates
+    fails to compile under it.  Use as ``@njit_noalloc`` or ``@njit_noalloc(inline="always")``.
+    """
+    options = {"cache": True, **options, "_nrt": False}
+    if fn is None:
+        return njit(**options)
+    return njit(**options)(fn)
+
+
 def run_batch(serial: Any, threaded: Any, inputs: tuple, outputs: tuple, *, threads: int) -> None:
     """Run a batched driver: ``serial(inputs, outputs)`` on one thread, else ``threaded`` on
     ``threads`` numba threads (0: every core), with the thread count restored afterwards.

@@ -62,13 +62,14 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit, prange, run_batch
+from hopper._jit import njit, njit_noalloc, prange, run_batch
 from hopper.controllers.kernel import (
     KIND_MLP,
     KIND_NETWORK,
     KIND_RAIBERT,
     KIND_RAIBERT_SM,
     control,
+    control_scratch_size,
     update_mode,
 )
 from hopper.controllers.raibert import COMPRESSION, FLIGHT, OTHER, THRUST, autonomous_phase
@@ -185,7 +186,9 @@ _PI_BELOW = math.pi - 1e-12
 _XC_SC = 38
 _XC_ST = 39
 _XC_SMIN = 40
-_XC_SIZE = 41
+#: [41, 41 + N_EV): the event values of :func:`_root`'s trial points.
+_XC_ROOT = 41
+_XC_SIZE = _XC_ROOT + N_EV
 #: Interior points of every step where the events are checked: the Gauss-Legendre nodes, so
 #: that the same points integrate the shaped reward on the dense output (order 6).
 _SAMPLES = np.array([0.5 - math.sqrt(15.0) / 10.0, 0.5, 0.5 + math.sqrt(15.0) / 10.0])
@@ -285,18 +288,23 @@ def _unwrapped(angle: float, k: int) -> float:
 
 @njit(cache=True, inline="always")
 def _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
-    """Controls ``(u0, u1)`` on the held branches; ``xc[:12]`` is scratch."""
+    """Controls ``(u0, u1)`` on the held branches; ``xc[:12]`` and ``xc[_XC_SIZE:]`` (the
+    controller's own) are scratch."""
     if held:
         return hu[0], hu[1]
+    scratch = xc[_XC_SIZE:]
     if kind == KIND_RAIBERT or kind == KIND_RAIBERT_SM or kind == KIND_NETWORK or kind == KIND_MLP:
+        xu = xc[:12]
         for j in range(12):
-            xc[j] = x[j]
-        xc[2] = _unwrapped(x[2], md[MD_KTH])
-        xc[3] = _unwrapped(x[3], md[MD_KPHI])
+            xu[j] = x[j]
+        xu[2] = _unwrapped(x[2], md[MD_KTH])
+        xu[3] = _unwrapped(x[3], md[MD_KPHI])
         if kind == KIND_RAIBERT or kind == KIND_RAIBERT_SM:
-            return control(KIND_RAIBERT_SM, xc, _phase(kind, md), gains, w, netspec, n_hidden, p)
-        return control(kind, xc, 0, gains, w, netspec, n_hidden, p)
-    return control(kind, x, 0, gains, w, netspec, n_hidden, p)
+            return control(
+                KIND_RAIBERT_SM, xu, _phase(kind, md), gains, w, netspec, n_hidden, p, scratch
+            )
+        return control(kind, xu, 0, gains, w, netspec, n_hidden, p, scratch)
+    return control(kind, x, 0, gains, w, netspec, n_hidden, p, scratch)
 
 
 @njit(cache=True, inline="always")
@@ -324,7 +332,7 @@ def _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out
     out[12] = 0.0
 
 
-@njit(cache=True)
+@njit_noalloc
 def _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_c, out_t):  # type: ignore[no-untyped-def]
     """The fields on both sides of the surface ``r_dot = 0``: COMPRESSION (``r_dot < 0``) into
     ``out_c``, THRUST or OTHER (``r_dot >= 0``) into ``out_t``; returns their ``r_ddot``."""
@@ -347,7 +355,7 @@ def _slide_sides(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out_
     return out_c[9], out_t[9]
 
 
-@njit(cache=True)
+@njit_noalloc
 def _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
     """``r_ddot`` on the COMPRESSION and the THRUST/OTHER side of ``r_dot = 0`` at ``x``
     (``xc`` (38,) is scratch)."""
@@ -356,7 +364,7 @@ def _slide_rates(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # 
     )
 
 
-@njit(cache=True)
+@njit_noalloc
 def _sliding_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out):  # type: ignore[no-untyped-def]
     """Filippov's field on the surface ``r_dot = 0`` (Filippov 1988, ch. 2; the convex
     combination of the two sides that keeps the motion on the surface)."""
@@ -389,7 +397,7 @@ def _field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, xc, out): 
         _branch_field(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc, out, False)
 
 
-@njit(cache=True)
+@njit_noalloc
 def dp_step(x, k1, h, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K, xs, xn, err, xc):  # type: ignore[no-untyped-def]
     """One Dormand-Prince 5(4) step of size ``h`` [s] from ``x`` (13,) with ``k1 = f(x)``.
 
@@ -430,7 +438,7 @@ def dp_step(x, k1, h, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, K,
         )  # fmt: skip
 
 
-@njit(cache=True)
+@njit_noalloc
 def _dense_coefficients(K, Q):  # type: ignore[no-untyped-def]
     """``Q`` (13, 4): the dense output's polynomial coefficients per state (times h)."""
     for j in range(Q.shape[0]):
@@ -453,14 +461,14 @@ def _interpolate(x, h, Q, s, out):  # type: ignore[no-untyped-def]
 # --------------------------------------------------------------------------------------------
 
 
-@njit(cache=True)
+@njit_noalloc
 def _event(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, watch_up, xc, g):  # type: ignore[no-untyped-def]
     """Value of event function ``e`` at ``x`` (``g`` (N_EV,) is scratch)."""
     _events_all(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, watch_up, xc, g)
     return g[e]
 
 
-@njit(cache=True)
+@njit_noalloc
 def _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
     """Re-read the actuator lock after the controls may have changed (model.md §1)."""
     u1 = _controls(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)[1]
@@ -477,7 +485,7 @@ def _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):
             md[MD_LOCK] = -1
 
 
-@njit(cache=True)
+@njit_noalloc
 def _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
     """The branches the state shows, as :func:`hopper.dynamics.state_derivative` reads them."""
     gap = x[1] - ground_height(x[0], p)
@@ -494,7 +502,7 @@ def _init_branches(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  
     _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # type: ignore[no-untyped-def]
     """Switch the branch of event ``e`` (< N_SWITCH) at the located state ``x``."""
     if e == EV_GROUND:
@@ -559,7 +567,7 @@ def _apply(e, x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc):  # typ
             md[MD_RDN] = 1 if s_c < -s_t else 0
 
 
-@njit(cache=True)
+@njit_noalloc
 def _root(
     e,
     x,
@@ -591,7 +599,7 @@ def _root(
 
     Returns the bracket's right end ``s_b`` once ``s_b - s_a <= tol_s``.
     """
-    gr = np.empty(N_EV)
+    gr = xc[_XC_ROOT : _XC_ROOT + N_EV]
     side = 0
     for _ in range(200):
         if s_b - s_a <= tol_s:
@@ -617,7 +625,7 @@ def _root(
     return s_b
 
 
-@njit(cache=True)
+@njit_noalloc
 def _foot_min(x, h, Q, s_a, s_b, xi):  # type: ignore[no-untyped-def]
     """Where the foot's height is lowest on ``[s_a, s_b]`` of the dense output (bisection on
     ``y_ft_dot``, which is negative at ``s_a`` and positive at ``s_b``)."""
@@ -631,7 +639,7 @@ def _foot_min(x, h, Q, s_a, s_b, xi):  # type: ignore[no-untyped-def]
     return 0.5 * (s_a + s_b)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _first_crossing(
     x,
     xn,
@@ -716,7 +724,7 @@ def _first_crossing(
     return best_s, best_e
 
 
-@njit(cache=True)
+@njit_noalloc
 def _events_all(
     x, md, kind, held, hu, gains, w, netspec, n_hidden, p, rw, wt, wu, xc, g, slide=math.nan
 ):  # type: ignore[no-untyped-def]
@@ -789,7 +797,7 @@ def _events_all(
     return clearance, integrand
 
 
-@njit(cache=True)
+@njit_noalloc
 def _may_cross(g0, gs, g1, band, e_lo, e_hi):  # type: ignore[no-untyped-def]
     """Whether any event ``e_lo <= e < e_hi`` leaves its side between two samples of the step
     (the test :func:`_first_crossing` makes before locating anything)."""
@@ -804,7 +812,7 @@ def _may_cross(g0, gs, g1, band, e_lo, e_hi):  # type: ignore[no-untyped-def]
     return False
 
 
-@njit(cache=True)
+@njit_noalloc
 def _lowest(g0, gs, g1, e):  # type: ignore[no-untyped-def]
     v = min(g0[e], g1[e])
     for i in range(gs.shape[0]):
@@ -812,7 +820,7 @@ def _lowest(g0, gs, g1, e):  # type: ignore[no-untyped-def]
     return v
 
 
-@njit(cache=True)
+@njit_noalloc
 def _upright_at(t, x, p, rw, wt, win_lo, win_hi, t_upright):  # type: ignore[no-untyped-def]
     """Record ``t`` in every watched window holding ``t`` if ``x`` is outside the bounds."""
     _, _, _, _, phi_w, vx = observe_state(x, p, rw[0], rw[1], rw[2])
@@ -823,7 +831,7 @@ def _upright_at(t, x, p, rw, wt, win_lo, win_hi, t_upright):  # type: ignore[no-
             t_upright[k] = t
 
 
-@njit(cache=True)
+@njit_noalloc
 def _apply_pushes(x, p, i_push, t):  # type: ignore[no-untyped-def]
     """Apply the pushes from ``i_push`` on whose time is at most ``t`` (model.md §11:
     ``x_ft_dot += dv``); returns the next push's index and time (``inf``: none left)."""
@@ -834,7 +842,7 @@ def _apply_pushes(x, p, i_push, t):  # type: ignore[no-untyped-def]
     return i_push, (p[N_PARAMS + 2 * i_push] if i_push < n_push else math.inf)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _log(ev_t, ev_id, n_logged, t, e):  # type: ignore[no-untyped-def]
     if n_logged < ev_t.shape[0]:
         ev_t[n_logged] = t
@@ -903,7 +911,8 @@ def _adaptive_one(
     xi = np.empty(n)
     err = np.empty(n)
     k1 = np.empty(n)
-    xc = np.empty(_XC_SIZE)
+    # The kernel's scratch, then the controller's (hopper.controllers.kernel.control).
+    xc = np.empty(_XC_SIZE + control_scratch_size(kind, netspec))
     K = np.empty((7, n))
     Q = np.empty((n, 4))
     md = np.zeros(N_MD, dtype=np.int64)
@@ -940,7 +949,7 @@ def _adaptive_one(
     hist = sensing_history(p, period)
     if held:
         u0h, u1h = sampled_controls(
-            kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, 0, hist
+            kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, 0, hist, xc[_XC_SIZE:]
         )
         hu[0] = u0h
         hu[1] = u1h
@@ -1233,7 +1242,18 @@ def _adaptive_one(
                 next_sample = (n_sample + 1) * period
                 sampled = True
                 u0h, u1h = sampled_controls(
-                    kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, n_sample, hist
+                    kind,
+                    x,
+                    md[MD_PHASE],
+                    gains,
+                    w,
+                    netspec,
+                    n_hidden,
+                    p,
+                    x0,
+                    n_sample,
+                    hist,
+                    xc[_XC_SIZE:],
                 )
                 hu[0] = u0h
                 hu[1] = u1h

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit, njit_noalloc
 from hopper.params import (
     GROUND_ANCHORED,
     LEG_FIXED_STOP,
@@ -56,7 +56,7 @@ from hopper.state import N_STATE
 from hopper.world import ground_height
 
 
-@njit(cache=True)
+@njit_noalloc
 def leg_force(r: float, r_dot: float, a: float, p: np.ndarray) -> float:
     """Leg force F_K [N] (model.md §3), positive pushes the hip away from the foot.
 
@@ -68,7 +68,7 @@ def leg_force(r: float, r_dot: float, a: float, p: np.ndarray) -> float:
     return leg_force_in(r, r_dot, a, leg_compressed(r, a, p), p)
 
 
-@njit(cache=True)
+@njit_noalloc
 def leg_compressed(r: float, a: float, p: np.ndarray) -> bool:
     """Whether the leg spring acts (model.md §3): ``d = r_s0 - r + a > 0`` (series arrangement),
     ``r < r_s0`` (fixed stop); otherwise the mechanical stop acts."""
@@ -77,7 +77,7 @@ def leg_compressed(r: float, a: float, p: np.ndarray) -> bool:
     return p[P_rs0] - r + a > 0.0
 
 
-@njit(cache=True)
+@njit_noalloc
 def leg_force_in(r: float, r_dot: float, a: float, compressed: bool, p: np.ndarray) -> float:
     """Leg force F_K [N] on the branch ``compressed`` (spring) or not (stop), model.md §3.
 
@@ -95,7 +95,7 @@ def leg_force_in(r: float, r_dot: float, a: float, compressed: bool, p: np.ndarr
     return p[P_KL2] * d - p[P_BL2] * r_dot
 
 
-@njit(cache=True)
+@njit_noalloc
 def ground_force(
     x_ft: float, y_ft: float, x_ft_dot: float, y_ft_dot: float, x_td: float, p: np.ndarray
 ) -> tuple[float, float]:
@@ -113,7 +113,7 @@ def ground_force(
     return ground_force_in(x_ft, gap, x_ft_dot, y_ft_dot, x_td, contact, pushing, p)
 
 
-@njit(cache=True)
+@njit_noalloc
 def ground_push(gap: float, y_ft_dot: float, p: np.ndarray) -> float:
     """The vertical spring-damper force ``-K_G gap - B_G y_ft_dot`` [N] (model.md §3), with
     ``gap = y_ft - h(x_ft)`` the foot's height above the ground (model.md §11).
@@ -123,7 +123,7 @@ def ground_push(gap: float, y_ft_dot: float, p: np.ndarray) -> float:
     return -p[P_KG] * gap - p[P_BG] * y_ft_dot
 
 
-@njit(cache=True)
+@njit_noalloc
 def ground_force_in(
     x_ft: float,
     gap: float,
@@ -147,7 +147,7 @@ def ground_force_in(
     return -B_G * x_ft_dot, f_y if pushing else 0.0
 
 
-@njit(cache=True)
+@njit_noalloc
 def state_derivative(x: np.ndarray, u0: float, u1: float, p: np.ndarray, out: np.ndarray) -> None:
     """Time derivative of one state.
 
@@ -324,7 +324,7 @@ def _derivative_core(
         out_b[11] = out[11]
 
 
-@njit(cache=True)
+@njit_noalloc
 def state_derivative_in(
     x: np.ndarray,
     u0: float,
@@ -348,7 +348,7 @@ def state_derivative_in(
     _derivative_core(x, u0, a_dot, gap, contact, pushing, compressed, p, out, 0.0, 0.0, out, False)
 
 
-@njit(cache=True)
+@njit_noalloc
 def state_derivative_pair_in(
     x: np.ndarray,
     u0: float,
@@ -372,7 +372,7 @@ def state_derivative_pair_in(
     )
 
 
-@njit(cache=True)
+@njit_noalloc
 def _vector_field_batch(X: np.ndarray, U: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     for i in range(X.shape[0]):
         state_derivative(X[i], U[i, 0], U[i, 1], p, out[i])

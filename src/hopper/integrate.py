@@ -26,9 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit, prange, run_batch
+from hopper._jit import njit, njit_noalloc, prange, run_batch
 from hopper.controllers import Controller
-from hopper.controllers.kernel import KIND_HELD, control, initial_mode, update_mode
+from hopper.controllers.kernel import (
+    KIND_HELD,
+    control,
+    control_scratch_size,
+    initial_mode,
+    update_mode,
+)
 from hopper.dynamics import state_derivative
 from hopper.observe import observe_state, watch_upright
 from hopper.params import N_PARAMS, P_A_MAX, P_A_MIN, P_N_PUSHES, ModelParams
@@ -188,7 +194,7 @@ class SimulationResult:
         return ~(t <= T * (1 + 1e-12))
 
 
-@njit(cache=True)
+@njit_noalloc
 def _closed_loop(
     x: np.ndarray,
     mode: int,
@@ -199,8 +205,9 @@ def _closed_loop(
     n_hidden: int,
     p: np.ndarray,
     out: np.ndarray,
+    scratch: np.ndarray,
 ) -> None:
-    u0, u1 = control(kind, x, mode, gains, w, netspec, n_hidden, p)
+    u0, u1 = control(kind, x, mode, gains, w, netspec, n_hidden, p, scratch)
     state_derivative(x, u0, u1, p, out)
 
 
@@ -243,6 +250,7 @@ def _simulate_one(
     k2 = np.empty(n)
     k3 = np.empty(n)
     k4 = np.empty(n)
+    scratch = np.empty(control_scratch_size(kind, netspec))
     a_min = p[P_A_MIN]
     a_max = p[P_A_MAX]
     gamma = reward[0]
@@ -294,20 +302,20 @@ def _simulate_one(
             y_prev, g_prev, _, c_prev, phi_w, vx = observe_state(x, p, gamma, d_height, d_hvel)
         if hold_steps > 0 and i % hold_steps == 0:
             u0h, u1h = sampled_controls(
-                kind, x, mode, gains, w, netspec, n_hidden, p, x0, i // hold_steps, hist
+                kind, x, mode, gains, w, netspec, n_hidden, p, x0, i // hold_steps, hist, scratch
             )
             held[0] = u0h
             held[1] = u1h
-        _closed_loop(x, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k1)
+        _closed_loop(x, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k1, scratch)
         for j in range(n):
             xs[j] = x[j] + half * k1[j]
-        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k2)
+        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k2, scratch)
         for j in range(n):
             xs[j] = x[j] + half * k2[j]
-        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k3)
+        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k3, scratch)
         for j in range(n):
             xs[j] = x[j] + dt * k3[j]
-        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k4)
+        _closed_loop(xs, mode, stage_kind, gains, stage_w, netspec, n_hidden, p, k4, scratch)
         finite = True
         for j in range(n):
             v = x[j] + sixth * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
@@ -370,7 +378,7 @@ def _simulate_one(
     return t_fall, cause, shaped, clear_min, mode, fell, t_clear
 
 
-@njit(cache=True)
+@njit_noalloc
 def _push_step(p, k, dt):  # type: ignore[no-untyped-def]
     """The step index at whose start push ``k`` acts: the first boundary at or after its time."""
     return int(math.ceil(p[N_PARAMS + 2 * k] / dt - 1e-9))

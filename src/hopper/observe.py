@@ -12,13 +12,13 @@ import math
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.params import P_M, P_TERRAIN, TERRAIN_FLAT, P_m, P_r1, P_r2
 from hopper.state import wrap_angle
 from hopper.world import ground_height
 
 
-@njit(cache=True)
+@njit_noalloc
 def observe_state(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d_hvel: float):  # type: ignore[no-untyped-def]
     """What the run watches in one state, sharing the trig.
 
@@ -60,7 +60,7 @@ def observe_state(x: np.ndarray, p: np.ndarray, gamma: float, d_height: float, d
     return y_com, integrand, clearance, clear_h, phi_w, vx_com
 
 
-@njit(cache=True)
+@njit_noalloc
 def watch_upright(  # type: ignore[no-untyped-def]
     step, t, phi_w, vx_com, win_lo, win_hi, max_phi, max_vx, t_upright
 ):

@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit, njit_noalloc
 from hopper.controllers.kernel import control
 from hopper.params import (
     N_PARAMS,
@@ -90,7 +90,7 @@ def noise_key(seed: float, x0: np.ndarray) -> np.uint64:
     return h
 
 
-@njit(cache=True)
+@njit_noalloc
 def standard_normal(key: np.uint64, k: int, j: int) -> float:
     """The standard normal of sample ``k``, state ``j`` of the trajectory with ``key``
     (:func:`noise_key`; inside compiled code, where it stays a uint64)."""
@@ -111,7 +111,7 @@ def observation_normal(seed: float, x0: np.ndarray, k: int, j: int) -> float:
     return standard_normal(noise_key(seed, x0), k, j)
 
 
-@njit(cache=True)
+@njit_noalloc
 def sensing_offset(p: np.ndarray) -> int:
     """Index of the sensing block in the packed vector ``p``, or -1 if it has none.
 
@@ -139,8 +139,9 @@ def sensing_history(p: np.ndarray, period: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def sampled_controls(kind, x, mode, gains, w, netspec, n_hidden, p, x0, k, hist):  # type: ignore[no-untyped-def]
-    """Controls ``(u0, u1)`` to hold from sample ``k`` of the trajectory started at ``x0``.
+def sampled_controls(kind, x, mode, gains, w, netspec, n_hidden, p, x0, k, hist, scratch):  # type: ignore[no-untyped-def]
+    """Controls ``(u0, u1)`` to hold from sample ``k`` of the trajectory started at ``x0``
+    (``scratch``: :func:`hopper.controllers.kernel.control`'s).
 
     Without a sensing block this is ``control(kind, x, mode, ...)`` itself.  With one, the
     controller reads ``x`` plus the noise of sample ``k`` and the result is delayed by
@@ -148,15 +149,15 @@ def sampled_controls(kind, x, mode, gains, w, netspec, n_hidden, p, x0, k, hist)
     """
     s = sensing_offset(p)
     if s < 0:
-        return control(kind, x, mode, gains, w, netspec, n_hidden, p)
+        return control(kind, x, mode, gains, w, netspec, n_hidden, p, scratch)
     if p[s + S_NOISE] != 0.0:
         xs = np.empty(12)
         key = noise_key(p[s + S_SEED], x0)
         for j in range(12):
             xs[j] = x[j] + p[s + S_STD + j] * standard_normal(key, k, j)
-        u0, u1 = control(kind, xs, mode, gains, w, netspec, n_hidden, p)
+        u0, u1 = control(kind, xs, mode, gains, w, netspec, n_hidden, p, scratch)
     else:
-        u0, u1 = control(kind, x, mode, gains, w, netspec, n_hidden, p)
+        u0, u1 = control(kind, x, mode, gains, w, netspec, n_hidden, p, scratch)
     n = hist.shape[0]
     if n == 1:
         return u0, u1
@@ -188,7 +189,7 @@ def noisy_states(
     return out
 
 
-@njit(cache=True)
+@njit_noalloc
 def _rows_sensing(P, delays):  # type: ignore[no-untyped-def]
     """``delays[i]``: the delay [s] of row ``i``'s sensing block; -1 without one."""
     for i in range(P.shape[0]):

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.params import P_M, P_m, P_r1, P_r2
 
 X_FT = 0
@@ -61,7 +61,7 @@ MIRROR_SIGNS = np.array([-1.0, 1.0, -1.0, -1.0, 1.0, -1.0, 1.0, -1.0, -1.0, 1.0,
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@njit_noalloc
 def wrap_angle(angle: float) -> float:
     """Wrap an angle [rad] to ``[-pi, pi)``."""
     return angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)
@@ -72,7 +72,7 @@ def wrap_angles(angles: np.ndarray) -> np.ndarray:
     return angles - TWO_PI * np.floor((angles + math.pi) / TWO_PI)
 
 
-@njit(cache=True)
+@njit_noalloc
 def com_position(x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     """Whole-robot COM ``(x_com, y_com)`` [m] of one state ``x`` (12,), ``p`` packed params."""
     M = p[P_M]
@@ -89,7 +89,7 @@ def com_position(x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     return x_com, y_com
 
 
-@njit(cache=True)
+@njit_noalloc
 def com_velocity(x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     """Whole-robot COM velocity ``(x_com_dot, y_com_dot)`` [m/s] of one state ``x`` (12,)."""
     M = p[P_M]
@@ -110,7 +110,7 @@ def com_velocity(x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
     return vx, vy
 
 
-@njit(cache=True)
+@njit_noalloc
 def body_com_x_velocity(x: np.ndarray, p: np.ndarray) -> float:
     """Horizontal velocity of the body COM [m/s] (the x-dot of Tedrake's Raibert controller)."""
     return (
@@ -121,7 +121,7 @@ def body_com_x_velocity(x: np.ndarray, p: np.ndarray) -> float:
     )
 
 
-@njit(cache=True)
+@njit_noalloc
 def body_clearance(x: np.ndarray, p: np.ndarray) -> float:
     """Lowest of the hip height and the body-COM height [m] (metric.md §2 "body clear")."""
     hip_y = x[Y_FT] + x[R] * math.cos(x[THETA])

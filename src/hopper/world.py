@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.params import (
     N_SENSING,
     P_N_PUSHES,
@@ -89,14 +89,14 @@ N_CELLS = 20000
 CELL_OFFSET = 10000
 
 
-@njit(cache=True)
+@njit_noalloc
 def _cell(k: int, p: np.ndarray) -> float:
     if k < -CELL_OFFSET or k >= N_CELLS - CELL_OFFSET:
         return 0.0
     return p[int(p[P_TERRAIN_OFFSET]) + k + CELL_OFFSET]
 
 
-@njit(cache=True)
+@njit_noalloc
 def ground_height(x: float, p: np.ndarray) -> float:
     """Ground height ``h(x)`` [m] at horizontal position ``x`` [m] (model.md §11).
 
@@ -119,7 +119,7 @@ def ground_height(x: float, p: np.ndarray) -> float:
     return h_k
 
 
-@njit(cache=True)
+@njit_noalloc
 def _heights(x: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     for i in range(x.shape[0]):
         out[i] = ground_height(x[i], p)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from hopper import named
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.analysis.drop import Drop, DropSettings, Pictures, simulate_drop
 from hopper.analysis.ros import Evaluation, Simulator, revolution_counts
 from hopper.commands.common import (
@@ -38,7 +39,6 @@ from hopper.commands.common import (
     warn,
     world_from_args,
 )
-from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.controllers import Controller
 from hopper.evalset import frozen_starts
 from hopper.initial_conditions import BODY_ANGLE_RANGE, HIP_ANGLE_RANGE

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopper._jit import njit
-from hopper.controllers.mlp import mlp_control
+from hopper._jit import njit, njit_noalloc
+from hopper.controllers.mlp import mlp_control, mlp_scratch_size
 from hopper.controllers.network import network_control
 from hopper.controllers.raibert import autonomous_phase, next_mode, raibert_control
 
@@ -25,7 +25,7 @@ KIND_HELD = 4
 KIND_MLP = 5
 
 
-@njit(cache=True)
+@njit_noalloc
 def control(
     kind: int,
     x: np.ndarray,
@@ -35,11 +35,13 @@ def control(
     netspec: np.ndarray,
     n_hidden: int,
     p: np.ndarray,
+    scratch: np.ndarray,
 ) -> tuple[float, float]:
     """Controls ``(u0 [N m], u1 [m/s])`` for one state ``x`` (12,).
 
     ``mode`` is the state-machine mode (used by ``KIND_RAIBERT_SM`` only); ``w`` is the weight
-    row of this trajectory (``KIND_NETWORK``, ``KIND_MLP``) or its held controls (``KIND_HELD``).
+    row of this trajectory (``KIND_NETWORK``, ``KIND_MLP``) or its held controls (``KIND_HELD``);
+    ``scratch`` has at least :func:`control_scratch_size` entries (overwritten).
     """
     if kind == KIND_RAIBERT:
         return raibert_control(autonomous_phase(x, p), x, gains, p)
@@ -50,17 +52,25 @@ def control(
     if kind == KIND_HELD:
         return w[0], w[1]
     if kind == KIND_MLP:
-        return mlp_control(x, w, netspec)
+        return mlp_control(x, w, netspec, scratch)
     return 0.0, 0.0
 
 
-@njit(cache=True)
+@njit_noalloc
+def control_scratch_size(kind: int, netspec: np.ndarray) -> int:
+    """Length of the scratch vector :func:`control` needs (at least 1)."""
+    if kind == KIND_MLP:
+        return mlp_scratch_size(netspec)
+    return 1
+
+
+@njit_noalloc
 def initial_mode(kind: int, x: np.ndarray, p: np.ndarray) -> int:
     """Mode at the start of a simulation: the phase the state shows."""
     return autonomous_phase(x, p)
 
 
-@njit(cache=True)
+@njit_noalloc
 def update_mode(kind: int, mode: int, x: np.ndarray, p: np.ndarray) -> int:
     """Mode after an accepted step: state-machine events for ``KIND_RAIBERT_SM``, else the phase."""
     if kind == KIND_RAIBERT_SM:
@@ -70,7 +80,8 @@ def update_mode(kind: int, mode: int, x: np.ndarray, p: np.ndarray) -> int:
 
 @njit(cache=True)
 def controls_batch(kind, X, modes, gains, W, widx, netspec, n_hidden, p, out):  # type: ignore[no-untyped-def]
+    scratch = np.empty(control_scratch_size(kind, netspec))
     for b in range(X.shape[0]):
-        u0, u1 = control(kind, X[b], modes[b], gains, W[widx[b]], netspec, n_hidden, p)
+        u0, u1 = control(kind, X[b], modes[b], gains, W[widx[b]], netspec, n_hidden, p, scratch)
         out[b, 0] = u0
         out[b, 1] = u1

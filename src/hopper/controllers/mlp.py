@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.controllers.network import (
     INPUT_MIRROR_SIGNS,
     N_INPUTS,
@@ -386,24 +386,40 @@ def mlp_forward_numpy(states: np.ndarray, weights: np.ndarray, spec: MlpSpec) ->
     )
 
 
-@njit(cache=True)
-def mlp_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
-    """Actions ``(a0, a1)`` in ``[-1, 1]`` of one state ``x`` (12,); layout in the module doc."""
-    return mlp_action_summed(x, w, netspec, True)
+@njit_noalloc
+def _widest_layer(netspec: np.ndarray) -> int:
+    width = N_INPUTS
+    for layer in range(int(netspec[NS_MLP_LAYERS])):
+        width = max(width, int(netspec[NS_MLP_LAYERS + 1 + layer]))
+    return width
 
 
-@njit(cache=True)
+@njit_noalloc
+def mlp_scratch_size(netspec: np.ndarray) -> int:
+    """Length of the scratch vector the kernel evaluates a network of ``netspec`` in: two
+    layers' activations and a mirrored state (the kernel allocates nothing itself)."""
+    return 2 * _widest_layer(netspec) + N_STATE
+
+
+@njit_noalloc
+def mlp_action(
+    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, scratch: np.ndarray
+) -> tuple[float, float]:
+    """Actions ``(a0, a1)`` in ``[-1, 1]`` of one state ``x`` (12,); layout in the module doc.
+    ``scratch``: at least :func:`mlp_scratch_size` entries, overwritten."""
+    return mlp_action_summed(x, w, netspec, True, scratch)
+
+
+@njit_noalloc
 def mlp_action_summed(
-    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, four: bool
+    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, four: bool, scratch: np.ndarray
 ) -> tuple[float, float]:
     """:func:`mlp_action`, its hidden units summed four at a time (``four``) or one at a time
     (the same bits; ``benchmarks/bench_mlp.py`` times the two)."""
     n_layers = int(netspec[NS_MLP_LAYERS])
-    width = N_INPUTS
-    for layer in range(n_layers):
-        width = max(width, int(netspec[NS_MLP_LAYERS + 1 + layer]))
-    cur = np.empty(width)
-    nxt = np.empty(width)
+    width = _widest_layer(netspec)
+    cur = scratch[:width]
+    nxt = scratch[width : 2 * width]
     cur[0] = (x[1] - netspec[0]) / netspec[9]
     cur[1] = (wrap_angle(x[THETA]) - netspec[1]) / netspec[10]
     cur[2] = (wrap_angle(x[PHI]) - netspec[2]) / netspec[11]
@@ -458,10 +474,13 @@ def mlp_action_summed(
     return min(max(z0, -1.0), 1.0), min(max(z1, -1.0), 1.0)
 
 
-@njit(cache=True)
-def mlp_gated_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
+@njit_noalloc
+def mlp_gated_action(
+    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, scratch: np.ndarray
+) -> tuple[float, float]:
     """Actions of one state: the network's, or those of the acting network of a gated pair
-    (the outer one on the reflected state, its hip torque reflected, where mirrored)."""
+    (the outer one on the reflected state, its hip torque reflected, where mirrored);
+    ``scratch`` as for :func:`mlp_action`."""
     tail = NS_MLP_LAYERS + 1 + int(netspec[NS_MLP_LAYERS])
     extra = netspec.shape[0] - tail
     if extra >= N_REFLEX:
@@ -473,21 +492,23 @@ def mlp_gated_action(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple
                 return a0, a1
         extra -= N_REFLEX
     if extra == 0:
-        return mlp_action(x, w, netspec)
+        return mlp_action(x, w, netspec, scratch)
     n = int(netspec[tail + 1])
     phi = wrap_angle(x[PHI])
     if abs(phi) <= netspec[tail]:
-        return mlp_action(x, w[:n], netspec)
+        return mlp_action(x, w[:n], netspec, scratch)
     if netspec[tail + 2] != 0.0 and phi < 0.0:
-        xm = np.empty(x.shape[0])
+        # The mirrored state after the activations' two layers in the scratch.
+        o = 2 * _widest_layer(netspec)
+        xm = scratch[o : o + x.shape[0]]
         for j in range(x.shape[0]):
             xm[j] = MIRROR_SIGNS[j] * x[j]
-        a0, a1 = mlp_action(xm, w[n : 2 * n], netspec)
+        a0, a1 = mlp_action(xm, w[n : 2 * n], netspec, scratch)
         return -a0, a1
-    return mlp_action(x, w[n : 2 * n], netspec)
+    return mlp_action(x, w[n : 2 * n], netspec, scratch)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _reflex_actions(x: np.ndarray, netspec: np.ndarray, o: int) -> tuple[bool, float, float]:
     """The reflex's controls as actions in ``[-1, 1]`` (its torque, the leg actuator held)."""
     u0, found = reflex_torque(x, netspec, o)
@@ -498,10 +519,13 @@ def _reflex_actions(x: np.ndarray, netspec: np.ndarray, o: int) -> tuple[bool, f
     return found, min(max(a0, -1.0), 1.0), min(max(a1, -1.0), 1.0)
 
 
-@njit(cache=True)
-def mlp_control(x: np.ndarray, w: np.ndarray, netspec: np.ndarray) -> tuple[float, float]:
-    """Controls ``(u0 [N m], u1 [m/s])`` of one state: ``c + h * a`` per actuator."""
-    a0, a1 = mlp_gated_action(x, w, netspec)
+@njit_noalloc
+def mlp_control(
+    x: np.ndarray, w: np.ndarray, netspec: np.ndarray, scratch: np.ndarray
+) -> tuple[float, float]:
+    """Controls ``(u0 [N m], u1 [m/s])`` of one state: ``c + h * a`` per actuator;
+    ``scratch`` as for :func:`mlp_action`."""
+    a0, a1 = mlp_gated_action(x, w, netspec, scratch)
     # The map of hopper.controllers.ranges, which HopperEnvConfig's actions share, so a policy
     # run here and in the environment sees bit-identical controls.
     return (

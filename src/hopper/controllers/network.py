@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.controllers.ranges import bounds, unit_to_control, unit_to_controls
 from hopper.state import MIRROR_SIGNS, PHI, THETA, wrap_angle, wrap_angles
 
@@ -151,12 +151,12 @@ class NetworkSpec:
         return (s - np.asarray(self.input_shift)) / np.asarray(self.input_scale)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _sigmoid(z: float) -> float:
     return 1.0 / (1.0 + math.exp(-z))
 
 
-@njit(cache=True)
+@njit_noalloc
 def network_control(
     x: np.ndarray, w: np.ndarray, netspec: np.ndarray, n_hidden: int
 ) -> tuple[float, float]:

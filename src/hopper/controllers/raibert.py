@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.params import P_rs0
 from hopper.state import (
     PHI,
@@ -118,7 +118,7 @@ class RaibertGains:
         return dataclasses.asdict(self)
 
 
-@njit(cache=True)
+@njit_noalloc
 def autonomous_phase(x: np.ndarray, p: np.ndarray) -> int:
     """Phase read off the state (paper §5.1): FLIGHT, COMPRESSION, THRUST or OTHER.
 
@@ -133,7 +133,7 @@ def autonomous_phase(x: np.ndarray, p: np.ndarray) -> int:
     return OTHER
 
 
-@njit(cache=True)
+@njit_noalloc
 def next_mode(mode: int, x: np.ndarray, p: np.ndarray) -> int:
     """State-machine transition, checked at the end of each integrator step.
 
@@ -155,7 +155,7 @@ def next_mode(mode: int, x: np.ndarray, p: np.ndarray) -> int:
     return mode
 
 
-@njit(cache=True)
+@njit_noalloc
 def raibert_control(
     phase: int, x: np.ndarray, gains: np.ndarray, p: np.ndarray
 ) -> tuple[float, float]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 
 __all__ = [
     "action_to_control",
@@ -74,13 +74,13 @@ def controls_to_actions(u: np.ndarray, u0_range: Range, u1_range: Range) -> np.n
     return (u - c) / h
 
 
-@njit(cache=True)
+@njit_noalloc
 def unit_to_control(lo: float, hi: float, s: float) -> float:
     """One actuator's control of a unit output ``s``: ``lo + (hi - lo) s`` (compiled)."""
     return lo + (hi - lo) * s
 
 
-@njit(cache=True)
+@njit_noalloc
 def action_to_control(lo: float, hi: float, a: float) -> float:
     """One actuator's control of an action ``a``: ``c + h a`` as :func:`actions_to_controls`
     computes it, ``c = 0.5 (lo + hi)``, ``h = 0.5 (hi - lo)`` (compiled)."""

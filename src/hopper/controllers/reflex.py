@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from hopper._jit import njit
+from hopper._jit import njit_noalloc
 from hopper.params import ModelParams
 from hopper.state import PHI, PHI_DOT, R_DOT, THETA, THETA_DOT, Y_FT, R, wrap_angle
 
@@ -190,7 +190,7 @@ class RightingReflex:
         return cls(**d)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _inertias(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, float, float, float]:
     """``(I_phi, I_theta, mu, l)`` at ``x`` for the reflex block at ``rx[o:]``."""
     mu = rx[o + RX_M] * rx[o + RX_m] / (rx[o + RX_M] + rx[o + RX_m])
@@ -202,7 +202,7 @@ def _inertias(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, float, floa
     return i_phi, i_theta, mu, ell
 
 
-@njit(cache=True)
+@njit_noalloc
 def angular_momentum(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, float]:
     """Angular momentum about the COM [kg m^2/s] under the reflex's model (positive with the
     angles, i.e. clockwise), and the scale ``|I_phi phi_dot| + |I_theta theta_dot|`` of its
@@ -215,7 +215,7 @@ def angular_momentum(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, floa
     return h, abs(t_phi) + abs(t_theta)
 
 
-@njit(cache=True)
+@njit_noalloc
 def _shape_terms(ell: float, rx: np.ndarray, o: int) -> tuple[float, float, float]:
     """``(A, C, D)`` of the module docstring at ``l = ell``."""
     mu = rx[o + RX_M] * rx[o + RX_m] / (rx[o + RX_M] + rx[o + RX_m])
@@ -224,7 +224,7 @@ def _shape_terms(ell: float, rx: np.ndarray, o: int) -> tuple[float, float, floa
     return big_a, rx[o + RX_J1] + mu * ell * ell, mu * ell * r2
 
 
-@njit(cache=True)
+@njit_noalloc
 def shape_angle(alpha: float, ell: float, rx: np.ndarray, o: int) -> float:
     """``F(alpha)`` [rad] of the module docstring: the body's turn as the hip angle goes from 0
     to ``alpha`` [rad] (any real value: continued past +-pi) at zero angular momentum."""
@@ -236,13 +236,13 @@ def shape_angle(alpha: float, ell: float, rx: np.ndarray, o: int) -> float:
     return 0.5 * alpha + (big_c - 0.5 * big_a) * g
 
 
-@njit(cache=True)
+@njit_noalloc
 def _shape_slope(alpha: float, ell: float, rx: np.ndarray, o: int) -> float:
     big_a, big_c, big_d = _shape_terms(ell, rx, o)
     return 0.5 + (big_c - 0.5 * big_a) / (big_a + 2.0 * big_d * math.cos(alpha))
 
 
-@njit(cache=True)
+@njit_noalloc
 def target_hip_angle(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, bool]:
     """The hip angle ``alpha_end`` [rad] the flight should end at (module docstring), on the
     same branch as ``phi - theta`` of ``x``, and whether one exists within ``_MAX_TURNS``."""
@@ -271,7 +271,7 @@ def target_hip_angle(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, bool
     return a_best, found
 
 
-@njit(cache=True)
+@njit_noalloc
 def reflex_engaged(x: np.ndarray, rx: np.ndarray, o: int) -> bool:
     """Whether the reflex acts at ``x``: in flight, at zero momentum, the body far from upright."""
     if not x[Y_FT] > 0.0:
@@ -282,7 +282,7 @@ def reflex_engaged(x: np.ndarray, rx: np.ndarray, o: int) -> bool:
     return abs(h) <= rx[o + RX_H_ABS] + rx[o + RX_H_REL] * scale
 
 
-@njit(cache=True)
+@njit_noalloc
 def reflex_torque(x: np.ndarray, rx: np.ndarray, o: int) -> tuple[float, bool]:
     """Hip torque [N m] of the square-root law toward :func:`target_hip_angle` (unclipped), and
     whether a target exists (else the networks act)."""
