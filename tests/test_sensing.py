@@ -221,9 +221,7 @@ def test_env_observations_carry_the_same_noise_and_delay() -> None:
     """A policy stepped in the environment sees the noise and delay the kernel applies: the
     environment run equals the simulator's (to rounding of the action mapping)."""
     world = World(sensor_noise=NOISE, delay=2 * PERIOD)
-    cfg = HopperEnvConfig(
-        control_dt=PERIOD, sim_dt=DT, horizon=1.0, world=world, integrator="rk4"
-    )
+    cfg = HopperEnvConfig(control_dt=PERIOD, sim_dt=DT, horizon=1.0, world=world, integrator="rk4")
     batch = HopperBatch(cfg, len(X))
     batch.set_starts(None, X)
     x12 = np.zeros((len(X), 12))
