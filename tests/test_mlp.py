@@ -207,3 +207,24 @@ def test_export_from_stable_baselines3_matches_its_predictions() -> None:
     # torch computes in float32.
     np.testing.assert_allclose(mine, predicted, rtol=0, atol=2e-5)
     np.testing.assert_allclose(controls(c, X, P.to_array()), c.forward(X), rtol=0, atol=1e-10)
+
+
+def test_kernel_stays_inside_its_scratch_vector() -> None:
+    """The MLP evaluates in the scratch its caller owns (the kernel allocates nothing): on the
+    mirrored branch of the shipped gated pair, with the adaptive kernel's 13-entry state, it
+    writes nothing past :func:`mlp_scratch_size` entries and gives the actions of a fresh one."""
+    from hopper.controllers.mlp import mlp_gated_action
+    from hopper.weights import load_controller, shipped_weights_path
+
+    c = load_controller(shipped_weights_path("learned-pair"))
+    packed = c.netspec_array()
+    n = mlp_scratch_size(packed)
+    rng = np.random.default_rng(3)
+    for phi in (-2.8, -2.2, 0.1, 2.5):  # mirrored outer network, inner network, plain outer
+        x = np.concatenate([rng.normal(0.0, 0.3, 12), [7.0]])
+        x[1], x[3], x[4] = 1.2, phi, 0.9
+        buf = np.full(n + 16, np.nan)
+        got = mlp_gated_action(x, c.weights[0], packed, buf[:n])
+        assert np.isnan(buf[n:]).all(), phi
+        fresh = mlp_gated_action(x[:12].copy(), c.weights[0], packed, np.zeros(n))
+        assert got == fresh, phi

@@ -498,10 +498,11 @@ def mlp_gated_action(
     if abs(phi) <= netspec[tail]:
         return mlp_action(x, w[:n], netspec, scratch)
     if netspec[tail + 2] != 0.0 and phi < 0.0:
-        # The mirrored state after the activations' two layers in the scratch.
+        # The mirrored state after the activations' two layers in the scratch (the 12 states
+        # only: the adaptive kernel's x carries the reward integral as a 13th entry).
         o = 2 * _widest_layer(netspec)
-        xm = scratch[o : o + x.shape[0]]
-        for j in range(x.shape[0]):
+        xm = scratch[o : o + N_STATE]
+        for j in range(N_STATE):
             xm[j] = MIRROR_SIGNS[j] * x[j]
         a0, a1 = mlp_action(xm, w[n : 2 * n], netspec, scratch)
         return -a0, a1
