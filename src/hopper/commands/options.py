@@ -176,13 +176,13 @@ def add_integrator_options(p: argparse.ArgumentParser, *, default: str = "rk4") 
     :func:`integrator_options`); ``default``: the integrator when none of them, nor a ``--dt``
     of :func:`add_step_option`, is given."""
     p.set_defaults(integrator_default=default)
-    chosen = {"rk4": " (default)" if default == "rk4" else "",
-              "adaptive": " (default)" if default == "adaptive" else ""}  # fmt: skip
+    rk4, adaptive = (
+        ("rk4 (default)", "adaptive") if default == "rk4" else ("rk4", "adaptive (default)")
+    )
     p.add_argument(
         "--integrator", choices=("rk4", "adaptive"), default=None,
-        help=f"rk4{chosen['rk4']}: fixed step --dt; adaptive{chosen['adaptive']}: "
-        "error-controlled Dormand-Prince 5(4) that stops exactly at every contact and switch "
-        "(--rtol, --atol, --max-step)",
+        help=f"{rk4}: fixed step --dt; {adaptive}: error-controlled Dormand-Prince 5(4) that "
+        "stops exactly at every contact and switch (--rtol, --atol, --max-step)",
     )  # fmt: skip
     p.add_argument(
         "--rtol", type=float, default=None,
