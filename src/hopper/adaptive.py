@@ -102,8 +102,8 @@ INTEGRATORS = ("rk4", "adaptive")
 #: The integrator of the environment and of the commands that simulate, evaluate and map
 #: (``hopper.commands.options``) unless told otherwise: this one, at :class:`AdaptiveSettings`'
 #: defaults, at least as accurate as RK4 at dt = 1e-4 s on 1,000 frozen starts of raibert,
-#: paper-learned and learned and about 5-6.5 times as fast (benchmarks/README.md, "Adaptive
-#: integrator").  The library's functions keep ``rk4`` as their default.
+#: paper-learned and learned and 5-6 times as fast (benchmarks/README.md, "Reference
+#: counting").  The library's functions keep ``rk4`` as their default.
 DEFAULT_INTEGRATOR = "adaptive"
 
 # Causes (mirrored in hopper.integrate.CAUSE_NAMES).
@@ -913,6 +913,7 @@ def _adaptive_one(
     k1 = np.empty(n)
     # The kernel's scratch, then the controller's (hopper.controllers.kernel.control).
     xc = np.empty(_XC_SIZE + control_scratch_size(kind, netspec))
+    ctrl_scratch = xc[_XC_SIZE:]
     K = np.empty((7, n))
     Q = np.empty((n, 4))
     md = np.zeros(N_MD, dtype=np.int64)
@@ -949,7 +950,7 @@ def _adaptive_one(
     hist = sensing_history(p, period)
     if held:
         u0h, u1h = sampled_controls(
-            kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, 0, hist, xc[_XC_SIZE:]
+            kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, 0, hist, ctrl_scratch
         )
         hu[0] = u0h
         hu[1] = u1h
@@ -1242,19 +1243,9 @@ def _adaptive_one(
                 next_sample = (n_sample + 1) * period
                 sampled = True
                 u0h, u1h = sampled_controls(
-                    kind,
-                    x,
-                    md[MD_PHASE],
-                    gains,
-                    w,
-                    netspec,
-                    n_hidden,
-                    p,
-                    x0,
-                    n_sample,
-                    hist,
-                    xc[_XC_SIZE:],
-                )
+                    kind, x, md[MD_PHASE], gains, w, netspec, n_hidden, p, x0, n_sample, hist,
+                    ctrl_scratch,
+                )  # fmt: skip
                 hu[0] = u0h
                 hu[1] = u1h
                 _lock_consistent(x, md, kind, held, hu, gains, w, netspec, n_hidden, p, xc)
