@@ -363,7 +363,7 @@ def _check_same_config(
 ) -> None:
     """Refuse a run directory made with another configuration (a different ``--budget`` ...);
     only the keys of ``sections`` (and ``run.seed``) count if given."""
-    saved = TrainConfig.from_dict(read_json(out / "config.json")["config"])
+    saved = TrainConfig.from_record(read_json(out / "config.json")["config"])
     changed = diff_keys(cfg, saved, ignore=TrainConfig.RESUME_KEYS)
     if sections is not None:
         changed = [k for k in changed if k.split(".")[0] in sections or k == "run.seed"]

@@ -59,7 +59,8 @@ def test_ppo_settings_reach_the_environment() -> None:
     cfg = _env_config(PPOSettings(integrator="adaptive", rtol=1e-8, atol=1e-10))
     assert cfg.integrator == "adaptive"
     assert cfg.adaptive_settings == AdaptiveSettings(rtol=1e-8, atol=1e-10)
-    assert _env_config(PPOSettings()).integrator == "rk4"
+    assert _env_config(PPOSettings()).integrator == "adaptive"  # the default
+    assert _env_config(PPOSettings(integrator="rk4")).adaptive_settings is None
 
 
 def test_adaptive_episode_of_a_fall_matches_a_fine_reference() -> None:

@@ -41,6 +41,11 @@ PICTURES = (
 )
 
 
+#: The integrator of ``smoke_run`` (RK4, the pipeline as before the default became adaptive),
+#: for the runs that continue it.
+RK4 = ("--integrator", "rk4")
+
+
 def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
     code = main(["reproduce", *args])
     out, err = capsys.readouterr()
@@ -58,7 +63,11 @@ def _stamps(d: Path) -> dict[str, float]:
 def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("stable_baselines3")
     d = tmp_path_factory.mktemp("reproduce") / "run"
-    code = main(["reproduce", "--budget", "smoke", "--out", str(d), "--json", "--workers", "1"])
+    # RK4: the pipeline as it was before the default became adaptive (``adaptive_run`` below
+    # takes the default).
+    code = main(
+        ["reproduce", "--budget", "smoke", "--out", str(d), "--json", "--workers", "1", *RK4]
+    )
     assert code == 0
     return d
 
@@ -176,7 +185,7 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
     shutil.copytree(smoke_run, d)
     before = _stamps(d)
     report_before = (d / "report.md").read_bytes()
-    code, out, err = _run(capsys, "--budget", "smoke", "--out", str(d), "--json")
+    code, out, err = _run(capsys, "--budget", "smoke", "--out", str(d), "--json", *RK4)
     assert code == 0
     assert _stamps(d) == before  # nothing recomputed, not even the report
     assert (d / "report.md").read_bytes() == report_before
@@ -184,7 +193,7 @@ def test_rerun_skips_finished_steps_and_a_changed_option_redoes_only_its_steps(
     assert json.loads(out.strip().splitlines()[-1])["headline"]["trained"]["n"] == 50
 
     # Fewer evaluation starts: training and the maps stay, the evaluations are redone.
-    code, out, err = _run(capsys, "--budget", "smoke", "--out", str(d), "--n-eval", "30")
+    code, out, err = _run(capsys, "--budget", "smoke", "--out", str(d), "--n-eval", "30", *RK4)
     assert code == 0
     after = _stamps(d)
     for step in ("train.json", "map-trained.json", "map-raibert.json"):
@@ -229,7 +238,7 @@ def test_reference_evaluations_are_used_only_when_a_sample_gives_the_same_bits(
 
     d = tmp_path / "with_refs"
     _fresh_measuring_copy(smoke_run, d)
-    code, _, _ = _run(capsys, "--budget", "smoke", "--out", str(d), "--workers", "1")
+    code, _, _ = _run(capsys, "--budget", "smoke", "--out", str(d), "--workers", "1", *RK4)
     assert code == 0
     for name in ("raibert", "learned", "trained", "raibert_dt_half", "learned_dt_half"):
         a = read_npz(smoke_run / "evaluation" / f"{name}.npz")
@@ -256,7 +265,7 @@ def test_reference_evaluations_are_used_only_when_a_sample_gives_the_same_bits(
     np.savez(ref, **z)
     d2 = tmp_path / "bad_ref"
     _fresh_measuring_copy(smoke_run, d2)
-    assert _run(capsys, "--budget", "smoke", "--out", str(d2), "--workers", "1")[0] == 0
+    assert _run(capsys, "--budget", "smoke", "--out", str(d2), "--workers", "1", *RK4)[0] == 0
     rec = read_json(d2 / "steps" / "evaluate-raibert.json")["info"]["reference"]
     assert not rec["verified"] and rec["mismatched"] == ["t_fall"]
     good = read_npz(smoke_run / "evaluation" / "raibert.npz")["t_fall"]
@@ -265,7 +274,7 @@ def test_reference_evaluations_are_used_only_when_a_sample_gives_the_same_bits(
 
     d3 = tmp_path / "fresh"
     _fresh_measuring_copy(smoke_run, d3)
-    args = ("--budget", "smoke", "--out", str(d3), "--workers", "1", "--fresh-references")
+    args = ("--budget", "smoke", "--out", str(d3), "--workers", "1", "--fresh-references", *RK4)
     assert _run(capsys, *args)[0] == 0
     assert "reference" not in read_json(d3 / "steps" / "evaluate-learned.json")["info"]
 
@@ -308,8 +317,9 @@ def test_rk4_steps_keep_the_configurations_of_earlier_versions(smoke_run: Path) 
 def adaptive_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pytest.importorskip("stable_baselines3")
     d = tmp_path_factory.mktemp("reproduce") / "adaptive"
+    # No --integrator: adaptive is the default.
     argv = ["reproduce", "--budget", "smoke", "--out", str(d), "--json", "--workers", "1",
-            "--n-eval", "10", "--integrator", "adaptive", "--rtol", "1e-6"]  # fmt: skip
+            "--n-eval", "10", "--rtol", "1e-6"]  # fmt: skip
     assert main(argv) == 0
     return d
 
@@ -355,17 +365,35 @@ def test_adaptive_reaches_every_step_and_is_recorded(adaptive_run: Path) -> None
 def test_network_training_takes_the_integrator() -> None:
     from hopper.reproduce import network_train_config
 
+    assert ReproduceSettings().integrator == "adaptive"
     for method in ("paper", "cma-es"):
-        rk4 = network_train_config(ReproduceSettings(method=method, budget="smoke"))
-        cfg = network_train_config(
-            ReproduceSettings(method=method, budget="smoke", integrator="adaptive", atol=1e-8)
+        rk4 = network_train_config(
+            ReproduceSettings(method=method, budget="smoke", integrator="rk4")
         )
+        cfg = network_train_config(ReproduceSettings(method=method, budget="smoke", atol=1e-8))
         assert rk4.objective.integrator == "rk4"
         assert (cfg.objective.integrator, cfg.objective.atol) == ("adaptive", 1e-8)
         assert cfg.objective.rtol == rk4.objective.rtol  # not given: the default
         # Nothing else changes.
         assert cfg.to_dict()["run"] == rk4.to_dict()["run"]
         assert cfg.to_dict()["eval"] == rk4.to_dict()["eval"]
+
+
+def test_ppo_training_takes_the_integrator_for_its_episodes() -> None:
+    """The default budget's PPO recipe file says RK4 (its shipped bits); the reproduction's
+    integrator overrides it for the episodes, while the checkpoint selection keeps the
+    recipe's own measures."""
+    from hopper.reproduce import ppo_run_config
+
+    rk4 = ppo_run_config(ReproduceSettings(integrator="rk4"))
+    cfg = ppo_run_config(ReproduceSettings(rtol=1e-6))
+    assert (rk4.ppo.integrator, rk4.select.integrator) == ("rk4", "rk4")
+    assert (cfg.ppo.integrator, cfg.select.integrator) == ("adaptive", "rk4")
+    assert cfg.ppo.rtol == 1e-6
+    assert cfg.stage_settings()[-1].integrator == "adaptive"
+    # Under RK4 the record is the recipe's own, as before the integrator was a setting.
+    assert "integrator" not in rk4.to_dict()["select"]
+    assert rk4.to_dict()["ppo"]["integrator"] == "rk4"
 
 
 # --------------------------------------------------------------------------- options
@@ -380,7 +408,7 @@ def test_network_training_takes_the_integrator() -> None:
         (["--n-eval", "10001"], "--n-eval 10001"),
         (["--seed", "-1"], "--seed -1"),
         (["--workers", "-2"], "--workers -2"),
-        (["--rtol", "1e-6"], "--rtol 1e-06"),
+        (["--integrator", "rk4", "--rtol", "1e-6"], "--rtol 1e-06"),
         (["--integrator", "adaptive", "--atol", "0"], "--atol 0"),
     ],
 )
@@ -408,8 +436,8 @@ def test_settings_errors_name_the_field() -> None:
         ({"n_eval": 0}, "n_eval"),
         ({"workers": -1}, "workers"),
         ({"integrator": "euler"}, "integrator"),
-        ({"rtol": 1e-6}, "rtol"),
-        ({"integrator": "adaptive", "max_step": 0.0}, "max_step"),
+        ({"integrator": "rk4", "rtol": 1e-6}, "rtol"),
+        ({"max_step": 0.0}, "max_step"),
     ):
         with pytest.raises(ValueError, match=f"^{name}="):
             ReproduceSettings(**kw)  # type: ignore[arg-type]

@@ -353,8 +353,8 @@ def test_workers_and_the_dask_backend_give_the_bits_of_one_worker(
 def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> None:
     """``eval.integrator = "adaptive"`` runs the report's evaluation with the event-located
     integrator: recorded in the configuration and the report, and its ROS is what a direct
-    adaptive evaluation of the learned weights gives; under the default ``rk4`` the
-    configuration carries no integrator keys for the evaluation, as earlier runs did."""
+    adaptive evaluation of the learned weights gives; under ``rk4`` the configuration carries
+    no integrator keys for the evaluation, as earlier runs did."""
     from hopper.analysis.ros import evaluate_controller
     from hopper.controllers import NetworkController
     from hopper.evalset import first_frozen_starts
@@ -376,4 +376,28 @@ def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> N
         rtol=cfg.eval.rtol, atol=cfg.eval.atol,
     )  # fmt: skip
     assert report["results"]["learned"]["rmst"] == ev.summary()["rmst"]
-    assert not {"integrator", "rtol", "atol"} & set(load_config(SMOKE).to_dict()["eval"])
+    rk4 = load_config(SMOKE, ["eval.integrator=rk4"]).to_dict()["eval"]
+    assert not {"integrator", "rtol", "atol"} & set(rk4)
+
+
+def test_a_record_without_integrator_keys_reads_as_rk4() -> None:
+    """The default integrator is ``adaptive``; a record (``config.json``) leaves the keys out
+    at RK4, as every record did before the integrator was a setting, and is read back at RK4
+    by :meth:`TrainConfig.from_record` (``--resume`` and ``hopper reproduce`` read records so),
+    while a configuration file without them gets the default."""
+    default = TrainConfig()
+    assert default.objective.integrator == default.eval.integrator == "adaptive"
+    assert default.to_dict()["eval"]["integrator"] == "adaptive"
+    old = default.to_dict()
+    for section in ("objective", "eval"):
+        for key in ("integrator", "rtol", "atol"):
+            old[section].pop(key, None)
+    read = TrainConfig.from_record(old)
+    assert read.objective.integrator == read.eval.integrator == "rk4"
+    assert TrainConfig.from_dict(old).objective.integrator == "adaptive"
+    # Written back, an RK4 record is the old one again (its hashes keep).
+    back = read.to_dict()
+    assert "integrator" not in back["eval"]
+    assert back["objective"]["integrator"] == "rk4"
+    # An explicit key wins over the rule.
+    assert TrainConfig.from_record(default.to_dict()) == default

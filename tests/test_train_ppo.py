@@ -42,7 +42,7 @@ def test_a_ppo_run_writes_its_directory_and_resumes(tmp_path: Path, capsys) -> N
 def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> None:
     """``eval.integrator = "adaptive"`` evaluates the trained policy with the event-located
     integrator (the report says so, and its figures are those of a direct evaluation); under
-    the default ``rk4`` the configuration has no integrator keys, as before."""
+    ``rk4`` the configuration has no integrator keys, as before."""
     from hopper.analysis.ros import evaluate_controller
     from hopper.evalset import first_frozen_starts
 
@@ -59,8 +59,39 @@ def test_the_final_evaluation_takes_the_adaptive_integrator(tmp_path: Path) -> N
         rtol=1e-6, atol=1e-9,
     )  # fmt: skip
     assert report["results"]["learned"]["rmst"] == pytest.approx(ev.summary()["rmst"], abs=0)
-    plain = ppo_config_from_dict({"schedule": {"method": "ppo"}}).to_dict()
-    assert not {"integrator", "rtol", "atol"} & set(plain["eval"])
+    plain = ppo_config_from_dict(
+        {
+            "schedule": {"method": "ppo"},
+            "eval": {"integrator": "rk4"},
+            "select": {"integrator": "rk4"},
+        }
+    ).to_dict()
+    assert not {"integrator", "rtol", "atol"} & (set(plain["eval"]) | set(plain["select"]))
+
+
+def test_a_record_without_integrator_keys_resumes_at_rk4(tmp_path: Path) -> None:
+    """The default integrator of the episodes, the checkpoint selection and the evaluation is
+    ``adaptive``; a run directory written before (no integrator keys: RK4) resumes at RK4 and
+    reports its evaluation as RK4's, not at today's default."""
+    from hopper.rl.run import ppo_config_from_record
+
+    default = ppo_config_from_dict({"schedule": {"method": "ppo"}})
+    assert default.ppo.integrator == default.eval.integrator == "adaptive"
+    assert default.select.integrator == "adaptive"
+    out = tmp_path / "run"
+    assert main(["train", "--config", SMOKE, "--out", str(out), "--set", "eval.n=2",
+                 "--set", "ppo.integrator=rk4", "--set", "eval.integrator=rk4"]) == 0  # fmt: skip
+    path = out / "config.json"
+    doc = json.loads(path.read_text())
+    assert "integrator" not in doc["config"]["eval"]
+    del doc["config"]["ppo"]["integrator"]  # as the records before the integrator was a setting
+    path.write_text(json.dumps(doc))
+    assert ppo_config_from_record(doc["config"]).ppo.integrator == "rk4"
+    assert ppo_config_from_dict(doc["config"]).ppo.integrator == "adaptive"
+    (out / "report.json").unlink()
+    assert main(["train", "--out", str(out), "--resume"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["eval"].get("integrator", "rk4") == "rk4"
 
 
 def test_the_same_seed_trains_the_same_policy(tmp_path: Path) -> None:
@@ -121,8 +152,9 @@ def test_export_reflex_puts_the_reflex_in_front_of_the_same_networks(tmp_path: P
     assert config["export"] == {"reflex": True}
     assert "export" not in json.loads((plain / "config.json").read_text())["config"]
     report = json.loads((reflexed / "report.json").read_text())
+    numerics = {k: report["eval"][k] for k in ("integrator", "rtol", "atol") if k in report["eval"]}
     ev = evaluate_controller(b, first_frozen_starts(40).states, horizons=(2.0,),
-                             criterion="upright", dt=report["eval"]["dt"])  # fmt: skip
+                             criterion="upright", dt=report["eval"]["dt"], **numerics)  # fmt: skip
     assert report["results"]["learned"]["rmst"] == pytest.approx(ev.summary()["rmst"], abs=0)
     plain_report = json.loads((plain / "report.json").read_text())
     assert plain_report["results"]["learned"]["rmst"] != report["results"]["learned"]["rmst"]
@@ -347,3 +379,19 @@ def test_final_evaluation_says_how_far_along() -> None:
     _final_evaluations(cfg, both, states, ModelParams(), None, say=quiet.append,
                        progress_seconds=1e9)  # fmt: skip
     assert quiet == []
+
+
+def test_training_writes_nothing_outside_its_run_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """stable-baselines3's default logger makes an empty ``SB3-<date>`` directory under the
+    temporary directory at every ``learn()``; the run sets its own, which writes nowhere."""
+    import tempfile
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    assert main(["train", "--config", SMOKE, "--out", str(tmp_path / "run"),
+                 "--set", "eval.n=1"]) == 0  # fmt: skip
+    assert not [p.name for p in scratch.iterdir() if p.name.startswith("SB3-")]

@@ -101,6 +101,9 @@ def test_snapshots_hold_the_best_weights_at_each_crossing(
     starts = np.asarray(read_npz(out / "starts.npz")["states"])
     objective = ObjectiveConfig(
         dt=cfg.objective.dt,
+        integrator=cfg.objective.integrator,
+        rtol=cfg.objective.rtol,
+        atol=cfg.objective.atol,
         shaped=cfg.objective.shaped,
         reward=cfg.objective.reward(),
         model=cfg.model_params(),

@@ -55,6 +55,7 @@ T = 1.0  # the horizon of every stage [s]; R is at most 8 starts x 1 s = 8 s
 # One stage at T = 1 s on 8 training starts, coarse steps, a two-start final report.
 COMMON = [
     "objective.n_starts=8",
+    "objective.integrator=rk4",
     "objective.dt=1e-3",
     "pretrain.horizon=1.0",
     "pretrain.max_iter=50",
@@ -63,6 +64,7 @@ COMMON = [
     f"schedule.final_horizon={T}",
     "eval.n=2",
     "eval.horizon=0.5",
+    "eval.integrator=rk4",
     "eval.dt=1e-3",
     "run.backend=serial",
 ]
@@ -232,7 +234,7 @@ def test_a_short_seeded_ppo_run_beats_its_start() -> None:
     points: list[tuple[float, float]] = []
     settings = PPOSettings.smoke(
         sim_seconds=400.0, n_envs=8, n_steps=64, batch_size=128, n_epochs=4, horizon=2.0,
-        sim_dt=1e-3, control_dt=0.01, learning_rate=1e-3,
+        sim_dt=1e-3, integrator="rk4", control_dt=0.01, learning_rate=1e-3,
     )  # fmt: skip
     # The callback runs at the end of each rollout, before that rollout's update: the first
     # point is the untrained actor.

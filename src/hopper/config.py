@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.controllers import NetworkSpec
 from hopper.integrate import RewardParams, horizon_steps, integrator_keywords
 from hopper.params import PRESETS, ModelParams, preset
@@ -46,7 +47,27 @@ __all__ = [
     "apply_overrides",
     "load_config",
     "parse_override",
+    "with_recorded_integrators",
 ]
+
+#: What a recorded configuration (a run directory's ``config.json``, a step's configuration)
+#: means by an absent ``integrator`` key: RK4.  The records leave the integrator's keys out at
+#: RK4, as every record did before the integrator was a setting, so that those records and the
+#: hashes made of them keep their meaning after the default became ``adaptive``.
+RECORDED_INTEGRATOR = "rk4"
+
+
+def with_recorded_integrators(data: Mapping[str, Any], sections: Sequence[str]) -> dict[str, Any]:
+    """``data`` (a recorded ``{section: {key: value}}``) with ``integrator = "rk4"`` filled
+    into each of ``sections`` that has no ``integrator`` key (:data:`RECORDED_INTEGRATOR`);
+    read a record through this before building a configuration from it, so that a record
+    written at RK4 is not read at today's default."""
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+    for name in sections:
+        body = out.get(name, {})
+        if isinstance(body, dict) and "integrator" not in body:
+            out[name] = {**body, "integrator": RECORDED_INTEGRATOR}
+    return out
 
 
 class ConfigError(ValueError):
@@ -132,9 +153,12 @@ class ObjectiveSection:
     """``R(w, X0, T)`` (paper §3) and the training starts (paper §5.3)."""
 
     n_starts: int = _f(50, doc="training starts |X0| (the paper: 50-100)", min=1)
-    dt: float = _f(5e-4, doc="RK4 step of the training simulations", unit="s", min_exclusive=0.0)
+    dt: float = _f(
+        5e-4, doc="RK4 step of the training simulations (adaptive: their grid)", unit="s",
+        min_exclusive=0.0,
+    )  # fmt: skip
     integrator: str = _f(
-        "rk4", doc="integrator of the training simulations (adaptive: dt is its grid)",
+        DEFAULT_INTEGRATOR, doc="integrator of the training simulations (adaptive: dt is its grid)",
         choices=("rk4", "adaptive"),
     )  # fmt: skip
     rtol: float = _f(1e-7, doc="adaptive integrator: relative tolerance", min_exclusive=0.0)
@@ -257,14 +281,16 @@ class EvalSection:
 
     n: int = _f(10000, doc="evaluation starts used (the first n of the frozen set)", min=1)
     horizon: float = _f(5.0, doc="ROS horizon T", unit="s", min_exclusive=0.0)
-    dt: float = _f(1e-4, doc="RK4 step of the evaluation", unit="s", min_exclusive=0.0)
+    dt: float = _f(
+        1e-4, doc="RK4 step of the evaluation (adaptive: its grid)", unit="s", min_exclusive=0.0
+    )
     success: str = _f(
         "com",
         doc="success criterion of the report's headline (metric.md §2); all three are reported",
         choices=("com", "clear", "upright"),
     )
     integrator: str = _f(
-        "rk4", doc="integrator of the evaluation (adaptive: dt is only its grid)",
+        DEFAULT_INTEGRATOR, doc="integrator of the evaluation (adaptive: dt is only its grid)",
         choices=("rk4", "adaptive"),
     )  # fmt: skip
     rtol: float = _f(1e-7, doc="adaptive integrator: relative tolerance", min_exclusive=0.0)
@@ -352,13 +378,24 @@ class TrainConfig:
                     d.update(v)
                 else:
                     d[g.name] = list(v) if isinstance(v, tuple) else v
-            if f.name == "eval" and d.get("integrator") == "rk4":
-                # The evaluation's integrator keys only when not the default: the records of
-                # earlier runs (and the steps hashed from them) keep their keys.
+            if f.name == "eval" and d.get("integrator") == RECORDED_INTEGRATOR:
+                # The evaluation's integrator keys only when not RK4: the records of earlier
+                # runs (and the steps hashed from them) keep their keys; :meth:`from_record`
+                # reads their absence as RK4.
                 for key in ("integrator", "rtol", "atol"):
                     del d[key]
             out[f.name] = d
         return out
+
+    #: The sections whose ``integrator`` a record may leave out (:meth:`from_record`).
+    INTEGRATOR_SECTIONS: ClassVar[tuple[str, ...]] = ("objective", "eval")
+
+    @classmethod
+    def from_record(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """:meth:`from_dict` of a recorded configuration (a run directory's ``config.json``):
+        a section without an ``integrator`` key was recorded at RK4
+        (:func:`with_recorded_integrators`)."""
+        return cls.from_dict(with_recorded_integrators(data, cls.INTEGRATOR_SECTIONS))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:

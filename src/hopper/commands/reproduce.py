@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.commands.common import (
     CLIError,
     add_disturbance_options,
@@ -126,15 +127,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )  # fmt: skip
     # The trained controller is the upright recipe's: its headline is upright (metric.md §2).
     add_success_option(p, default="upright")
-    add_integrator_options(p)
+    add_integrator_options(p, default=DEFAULT_INTEGRATOR)
     for action in p._actions:
         if action.dest == "integrator":
             action.help = (
-                "rk4 (default: the budget's steps, the training configurations' own "
-                "integrator) or adaptive: the event-locating Dormand-Prince 5(4) for the "
-                "training (objective.integrator / ppo.integrator, with --rtol and --atol) and "
-                "every measurement (also --max-step); the dt/2 check then tightens the "
-                "tolerances 32 times"
+                "adaptive (default): the event-locating Dormand-Prince 5(4) for the training "
+                "(objective.integrator or ppo.integrator, with --rtol and --atol; a PPO "
+                "recipe's checkpoint selection keeps its own) and every measurement (also "
+                "--max-step), the budget's steps then only grids, the dt/2 check tightening "
+                "the tolerances 32 times; or rk4: the budget's steps and the training "
+                "configurations' own integrator"
             )
         elif action.dest == "max_step":
             action.help = (

@@ -197,14 +197,18 @@ def _require_backend(args: argparse.Namespace, cfg: Any) -> None:
 
 
 def _run(args: argparse.Namespace, out: Path) -> int:
-    from hopper.config import ConfigError, TrainConfig, diff_keys
+    from hopper.config import ConfigError, TrainConfig, diff_keys, with_recorded_integrators
     from hopper.io import read_json
     from hopper.train import CheckpointError, Trainer, TrainingInterrupted
 
     saved: dict[str, Any] | None = None
     if args.resume:
         try:
-            saved = read_json(out / "config.json")["config"]
+            # A recorded section without integrator keys was run at RK4 (the records leave
+            # them out there), whatever today's default.
+            saved = with_recorded_integrators(
+                read_json(out / "config.json")["config"], TrainConfig.INTEGRATOR_SECTIONS
+            )
             saved_cfg = TrainConfig.from_dict(saved)
         except (ValueError, KeyError, TypeError) as exc:
             raise CLIError(
@@ -287,10 +291,11 @@ def _ppo_config(args: argparse.Namespace, base: dict[str, Any] | None) -> Any:
 
 def _run_ppo(args: argparse.Namespace) -> int:
     """``hopper train`` with ``schedule.method = "ppo"`` (:mod:`hopper.rl.run`)."""
-    from hopper.config import ConfigError
+    from hopper.config import ConfigError, with_recorded_integrators
     from hopper.io import read_json
     from hopper.rl.ppo import require_rl
     from hopper.rl.run import (
+        INTEGRATOR_SECTIONS,
         PPORunConfig,
         has_checkpoint,
         ppo_config_from_dict,
@@ -306,7 +311,9 @@ def _run_ppo(args: argparse.Namespace) -> int:
     if args.resume:
         if not has_checkpoint(out):
             raise CLIError("--resume", str(out), "no checkpoint in this run directory")
-        saved = read_json(out / "config.json")["config"]
+        # A recorded section without integrator keys was run at RK4, whatever today's default.
+        saved = with_recorded_integrators(read_json(out / "config.json")["config"],
+                                          INTEGRATOR_SECTIONS)  # fmt: skip
         cfg = _ppo_config(args, saved if args.config is None else None)
         try:
             old = ppo_config_from_dict(saved)

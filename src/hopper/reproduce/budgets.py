@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.analysis.ros import ADAPTIVE_OPTIONS, integrator_key, json_ready
 from hopper.integrate import CRITERIA
 
@@ -162,12 +163,14 @@ class ReproduceSettings:
     workers : simulator threads and training workers (0: every core); changes no result.
     success : criterion of the headline figures, maps and strobe (metric.md §2); every
         table shows all three.
-    integrator : of every simulation of the pipeline: ``"rk4"`` (default: the budget's steps,
-        and the training configurations' own integrator) or ``"adaptive"`` (the event-locating
-        Dormand-Prince 5(4) of :mod:`hopper.adaptive`: the training's ``objective.integrator``
-        or ``ppo.integrator``, the evaluations, the dt/2 check (then the tolerances a factor
-        32 tighter at the same grid), the maps and the strobe; the budget's steps are then
-        only grids).
+    integrator : of every simulation of the pipeline: ``"adaptive"`` (default,
+        :data:`hopper.adaptive.DEFAULT_INTEGRATOR`: the event-locating Dormand-Prince 5(4) of
+        :mod:`hopper.adaptive` for the training's ``objective.integrator`` or
+        ``ppo.integrator`` (a PPO recipe's checkpoint selection keeps its own), the
+        evaluations, the dt/2 check (then the tolerances a factor 32 tighter at the same grid),
+        the maps and the strobe; the budget's steps are then only grids) or ``"rk4"`` (the
+        budget's steps, and the training configurations' own: the results shipped before the
+        default changed).
     rtol, atol : the adaptive integrator's tolerances (None: its defaults), in the training
         too; max_step : its largest step [s] in the measuring steps (the training
         configurations have no such key: their adaptive steps keep the default bound).  All
@@ -184,7 +187,7 @@ class ReproduceSettings:
     n_eval: int | None = None
     workers: int = 0
     success: str = "upright"
-    integrator: str = "rk4"
+    integrator: str = DEFAULT_INTEGRATOR
     rtol: float | None = None
     atol: float | None = None
     max_step: float | None = None

@@ -29,13 +29,14 @@ __all__ = [
 
 def integrator_overrides(settings: ReproduceSettings) -> tuple[str, ...]:
     """The ``hopper train --set`` overrides that give the training the settings' integrator:
-    none under RK4 (the configuration's own), else ``objective.integrator`` (PPO:
-    ``ppo.integrator``) and the tolerances given."""
+    ``objective.integrator`` (PPO: ``ppo.integrator``, the episodes) and the tolerances given;
+    under RK4 the configuration's own steps (its records as before the integrator was a
+    setting).  A PPO recipe's checkpoint selection keeps the recipe's own measures
+    (``select.integrator``, ``select.dt``): part of how the recipe trains, like its episodes'
+    ``sim_dt``, it is not one of the reproduction's measurements."""
     from hopper.config import toml_value
 
-    if settings.integrator == "rk4":
-        return ()
-    kw = settings.simulate_options
+    kw = {"integrator": settings.integrator, **settings.simulate_options}
     section = "ppo" if settings.method == "ppo" else "objective"
     return tuple(
         f"{section}.{k}={toml_value(kw[k])}" for k in ("integrator", "rtol", "atol") if k in kw
@@ -126,7 +127,7 @@ def _fresh_dir(path: Path) -> None:
 
 
 def _train_ppo(ctx: Context) -> dict[str, Any]:
-    from hopper.rl.run import has_checkpoint, ppo_config_from_dict, run_ppo, training_totals
+    from hopper.rl.run import has_checkpoint, ppo_config_from_record, run_ppo, training_totals
     from hopper.weights import load_any_weights, save_weights
 
     cfg = ppo_run_config(ctx.settings)
@@ -136,7 +137,7 @@ def _train_ppo(ctx: Context) -> dict[str, Any]:
         # An interrupted run of the same configuration continues from its checkpoint (the stage
         # it was in); anything else starts afresh.
         try:
-            saved = ppo_config_from_dict(read_json(run_dir / "config.json")["config"])
+            saved = ppo_config_from_record(read_json(run_dir / "config.json")["config"])
             resume = not cfg.changed_keys(saved)
         except (ValueError, KeyError, TypeError, OSError):
             resume = False
@@ -191,7 +192,7 @@ def _train_network(ctx: Context) -> dict[str, Any]:
         # An interrupted run of the same configuration continues from its checkpoint (with the
         # same result as an uninterrupted one); anything else starts afresh.
         try:
-            saved = TrainConfig.from_dict(read_json(run_dir / "config.json")["config"])
+            saved = TrainConfig.from_record(read_json(run_dir / "config.json")["config"])
             resume = not diff_keys(cfg, saved, ignore=TrainConfig.EXECUTION_KEYS)
         except (ValueError, KeyError, TypeError):
             resume = False

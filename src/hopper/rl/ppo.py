@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hopper.adaptive import DEFAULT_INTEGRATOR
 from hopper.integrate import horizon_steps
 from hopper.params import PRESETS
 
@@ -97,7 +98,7 @@ class PPOSettings:
     )
     sim_dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
     integrator: str = field(
-        default="rk4",
+        default=DEFAULT_INTEGRATOR,
         metadata={"doc": "simulator of the episodes: 'rk4' (fixed sim_dt) or 'adaptive' "
                   "(event-locating Dormand-Prince 5(4); sim_dt is then only its grid)"},
     )  # fmt: skip
@@ -573,8 +574,12 @@ def train_ppo(
     remaining = max(0, env_steps - int(model.num_timesteps))
     if remaining:
         from stable_baselines3.common.callbacks import CallbackList
+        from stable_baselines3.common.logger import Logger
 
         callback = CallbackList([mask_callback(acting), Curve()]) if inner is not None else Curve()
+        # A logger of our own that writes nowhere: stable-baselines3's default makes an empty
+        # directory under the temporary directory (SB3-<date>) at every learn().
+        model.set_logger(Logger(folder=None, output_formats=[]))
         model.learn(
             total_timesteps=remaining, callback=callback, reset_num_timesteps=resume is None
         )

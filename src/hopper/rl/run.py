@@ -52,7 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from hopper.config import ConfigError
+from hopper.adaptive import DEFAULT_INTEGRATOR
+from hopper.config import RECORDED_INTEGRATOR, ConfigError, with_recorded_integrators
 from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
@@ -62,6 +63,7 @@ __all__ = [
     "has_checkpoint",
     "is_ppo_config",
     "ppo_config_from_dict",
+    "ppo_config_from_record",
     "run_ppo",
     "training_totals",
 ]
@@ -84,7 +86,8 @@ class EvalSettings:
     dt: float = field(default=1e-4, metadata={"unit": "s", "source": "model.md §9"})
     success: str = field(default="upright", metadata={"doc": "criterion of the headline"})
     integrator: str = field(
-        default="rk4", metadata={"doc": "rk4 (step dt) or adaptive (dt is only its grid)"}
+        default=DEFAULT_INTEGRATOR,
+        metadata={"doc": "rk4 (step dt) or adaptive (dt is only its grid)"},
     )
     rtol: float = field(default=1e-7, metadata={"doc": "adaptive: relative tolerance"})
     atol: float = field(default=1e-9, metadata={"doc": "adaptive: absolute tolerance"})
@@ -100,25 +103,32 @@ class EvalSettings:
             raise ConfigError("eval.dt", self.dt, "a positive step [s]")
         if self.success not in CRITERIA:
             raise ConfigError("eval.success", self.success, f"one of {', '.join(CRITERIA)}")
-        if self.integrator not in ("rk4", "adaptive"):
-            raise ConfigError("eval.integrator", self.integrator, "one of rk4, adaptive")
-        for key in ("rtol", "atol"):
-            v = getattr(self, key)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"eval.{key}", v, "a positive tolerance")
+        _check_integrator("eval", self.integrator, self.rtol, self.atol)
 
     def integrator_options(self) -> dict[str, Any]:
         """Keywords of :func:`hopper.analysis.ros.evaluate_controller` for the integrator."""
         return integrator_keywords(self.integrator, self.rtol, self.atol)
 
     def to_dict(self) -> dict[str, Any]:
-        """Every key; the integrator's only when it is not the default ``rk4`` (so that the
-        records of earlier runs keep their keys)."""
-        d = {**dataclasses.asdict(self), "horizons": list(self.horizons)}
-        if self.integrator == "rk4":
-            for key in ("integrator", "rtol", "atol"):
-                del d[key]
-        return d
+        """Every key; the integrator's only when it is not RK4 (so that the records of earlier
+        runs keep their keys; :func:`ppo_config_from_record` reads their absence as RK4)."""
+        return _without_rk4({**dataclasses.asdict(self), "horizons": list(self.horizons)})
+
+
+def _without_rk4(d: dict[str, Any]) -> dict[str, Any]:
+    """A settings record ``d`` without its integrator keys when they say RK4."""
+    if d["integrator"] == RECORDED_INTEGRATOR:
+        for key in ("integrator", "rtol", "atol"):
+            del d[key]
+    return d
+
+
+def _check_integrator(section: str, integrator: Any, rtol: Any, atol: Any) -> None:
+    if integrator not in ("rk4", "adaptive"):
+        raise ConfigError(f"{section}.integrator", integrator, "one of rk4, adaptive")
+    for key, v in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ConfigError(f"{section}.{key}", v, "a positive tolerance")
 
 
 @dataclass(frozen=True)
@@ -147,7 +157,9 @@ class SelectSettings:
     n: int = field(default=300, metadata={"doc": "validation drops"})
     seed: int = field(default=777, metadata={"doc": "seed of the validation drops"})
     horizon: float = field(default=20.0, metadata={"unit": "s"})
-    dt: float = field(default=5e-4, metadata={"unit": "s", "doc": "RK4 step of the measures"})
+    dt: float = field(
+        default=5e-4, metadata={"unit": "s", "doc": "RK4 step of the measures (adaptive: grid)"}
+    )
     success: str = field(default="upright", metadata={"doc": "criterion of the measures"})
     horizons: tuple[float, ...] = field(
         default=(),
@@ -157,6 +169,12 @@ class SelectSettings:
         default=0,
         metadata={"doc": "validation worlds drawn from the domain randomisation (0: nominal)"},
     )
+    integrator: str = field(
+        default=DEFAULT_INTEGRATOR,
+        metadata={"doc": "rk4 (step dt) or adaptive (dt is only its grid)"},
+    )
+    rtol: float = field(default=1e-7, metadata={"doc": "adaptive: relative tolerance"})
+    atol: float = field(default=1e-9, metadata={"doc": "adaptive: absolute tolerance"})
 
     def __post_init__(self) -> None:
         hs = self.horizons
@@ -188,6 +206,11 @@ class SelectSettings:
                 raise ConfigError(f"select.{name}", v, "a positive number of seconds")
         if self.success not in CRITERIA:
             raise ConfigError("select.success", self.success, f"one of {', '.join(CRITERIA)}")
+        _check_integrator("select", self.integrator, self.rtol, self.atol)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every key; the integrator's only when it is not RK4 (as :meth:`EvalSettings.to_dict`)."""
+        return _without_rk4(dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)
@@ -240,7 +263,7 @@ class PPORunConfig:
             "run": {"seed": seed, "checkpoint_seconds": self.checkpoint_seconds},
             "ppo": ppo,
             "eval": self.eval.to_dict(),
-            "select": dataclasses.asdict(self.select),
+            "select": self.select.to_dict(),
             # Only when staged, so that the records of one-stage runs keep their keys.
             **({"stages": [dict(c) for c in self.stages]} if self.stages else {}),
             # Only when it changes the export, for the same reason.
@@ -292,6 +315,16 @@ def is_ppo_config(data: Mapping[str, Any]) -> bool:
     """Whether a configuration's ``schedule.method`` is ``ppo``."""
     schedule = data.get("schedule")
     return isinstance(schedule, Mapping) and schedule.get("method") == "ppo"
+
+
+#: The sections whose ``integrator`` a record may leave out (:func:`ppo_config_from_record`).
+INTEGRATOR_SECTIONS = ("ppo", "eval", "select")
+
+
+def ppo_config_from_record(data: Mapping[str, Any]) -> PPORunConfig:
+    """:func:`ppo_config_from_dict` of a recorded configuration (a run directory's
+    ``config.json``): a section without an ``integrator`` key was recorded at RK4."""
+    return ppo_config_from_dict(with_recorded_integrators(data, INTEGRATOR_SECTIONS))
 
 
 def ppo_config_from_dict(data: Mapping[str, Any]) -> PPORunConfig:
@@ -604,6 +637,7 @@ class _Picker:
             ev = evaluate_controller(
                 controller, starts, model=model, world=world, dt=self.cfg.dt,
                 horizons=self.horizons, threads=0, criterion=self.cfg.success,
+                **integrator_keywords(self.cfg.integrator, self.cfg.rtol, self.cfg.atol),
             )  # fmt: skip
             successes += [np.count_nonzero(ev.success_for(self.cfg.success, T))
                           for T in self.horizons]  # fmt: skip
