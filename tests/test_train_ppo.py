@@ -269,6 +269,40 @@ def test_selection_over_randomised_worlds_and_horizons(tmp_path: Path) -> None:
     assert exc.value.key == "select.worlds"
 
 
+def test_selection_measures_with_its_integrator(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``select.integrator`` (default adaptive) and its tolerances reach the measures; under
+    ``rk4`` they simulate at the step ``select.dt``, and the record has no integrator keys."""
+    import hopper.analysis.ros as ros
+    from hopper.controllers import make_controller
+    from hopper.rl.run import _Picker
+
+    seen: list[dict[str, object]] = []
+    real = ros.evaluate_controller
+
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ros, "evaluate_controller", spy)
+    base = {"schedule": {"method": "ppo"}}
+    select = {"every": 1.0, "n": 4, "horizon": 0.5, "success": "com"}
+    for given, expected in (
+        ({}, {"integrator": "adaptive", "rtol": 1e-7, "atol": 1e-9}),
+        ({"rtol": 1e-6}, {"integrator": "adaptive", "rtol": 1e-6, "atol": 1e-9}),
+        ({"integrator": "rk4"}, {}),
+    ):
+        cfg = ppo_config_from_dict({**base, "select": {**select, **given}})
+        seen.clear()
+        _Picker(cfg, tmp_path).score(make_controller("raibert"))
+        (kw,) = seen
+        assert {k: kw[k] for k in ("integrator", "rtol", "atol") if k in kw} == expected
+        assert kw["dt"] == 5e-4
+        recorded = cfg.to_dict()["select"]
+        assert ("integrator" in recorded) == bool(expected)
+
+
 def test_a_staged_run_gives_the_bits_of_two_runs_and_resumes_by_stage(tmp_path: Path) -> None:
     """``[[stages]]``: stage 2 starts from stage 1's whole model, as a second ``hopper train``
     warm-started from the first run's ``policy.zip`` does, with the same weights; ``--resume``
