@@ -401,3 +401,21 @@ def test_a_record_without_integrator_keys_reads_as_rk4() -> None:
     assert back["objective"]["integrator"] == "rk4"
     # An explicit key wins over the rule.
     assert TrainConfig.from_record(default.to_dict()) == default
+
+
+def test_every_shipped_recipe_says_the_integrator_its_results_were_computed_with() -> None:
+    """The default integrator is ``adaptive``; the recipe files in ``configs/`` (but the smoke
+    ones) produced the shipped results with RK4, and say so in every section that simulates,
+    so that they still give those results."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    files = [p for p in (*root.glob("*.toml"), *root.glob("compare/*.toml"))
+             if "smoke" not in p.name]  # fmt: skip
+    assert len(files) >= 10
+    for path in files:
+        data = tomllib.loads(path.read_text())
+        sections = [s for s in ("objective", "ppo", "select", "eval") if s in data]
+        assert sections, path.name
+        for s in sections:
+            assert data[s].get("integrator") == "rk4", f"{path.name} [{s}]"
