@@ -18,7 +18,7 @@ import pytest
 from hopper.config import ConfigError, TrainConfig, load_config
 from hopper.evaluate.backends import SerialBackend, evaluate_population
 from hopper.io import read_npz
-from hopper.objective import ObjectiveConfig, Task
+from hopper.objective import Task
 from hopper.train import Trainer
 from hopper.weights import load_weights
 
@@ -87,7 +87,8 @@ def test_snapshots_hold_the_best_weights_at_each_crossing(
     # A stale file from an earlier run in the same directory must not survive a new run.
     (out / "snapshots").mkdir(parents=True)
     (out / "snapshots" / "sims-99999999.npz").write_bytes(b"stale")
-    Trainer(cfg, out).run()
+    trainer = Trainer(cfg, out)
+    trainer.run()
 
     batches = _batches(out)
     counts = [0] + [r["simulations"] for r in batches]
@@ -99,16 +100,8 @@ def test_snapshots_hold_the_best_weights_at_each_crossing(
     assert {r["stage_index"] for r in crossing.values()} != {crossing[min(crossing)]["stage_index"]}
 
     starts = np.asarray(read_npz(out / "starts.npz")["states"])
-    objective = ObjectiveConfig(
-        dt=cfg.objective.dt,
-        integrator=cfg.objective.integrator,
-        rtol=cfg.objective.rtol,
-        atol=cfg.objective.atol,
-        shaped=cfg.objective.shaped,
-        reward=cfg.objective.reward(),
-        model=cfg.model_params(),
-        spec=cfg.spec(),
-    )
+    # The objective the training evaluated (its integrator, reward, plant and network).
+    objective = trainer.objective
     for count, path in snaps.items():
         rec = crossing[count]
         w, spec, meta = load_weights(path)

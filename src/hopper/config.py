@@ -48,6 +48,7 @@ __all__ = [
     "load_config",
     "parse_override",
     "with_recorded_integrators",
+    "without_rk4_keys",
 ]
 
 #: What a recorded configuration (a run directory's ``config.json``, a step's configuration)
@@ -68,6 +69,16 @@ def with_recorded_integrators(data: Mapping[str, Any], sections: Sequence[str]) 
         if isinstance(body, dict) and "integrator" not in body:
             out[name] = {**body, "integrator": RECORDED_INTEGRATOR}
     return out
+
+
+def without_rk4_keys(section: dict[str, Any]) -> dict[str, Any]:
+    """A section's record ``section`` without its ``integrator``, ``rtol`` and ``atol`` when
+    they say RK4 (:data:`RECORDED_INTEGRATOR`), as records were before the integrator was a
+    setting; :func:`with_recorded_integrators` reads them back."""
+    if section.get("integrator") == RECORDED_INTEGRATOR:
+        for key in ("integrator", "rtol", "atol"):
+            del section[key]
+    return section
 
 
 class ConfigError(ValueError):
@@ -378,13 +389,10 @@ class TrainConfig:
                     d.update(v)
                 else:
                     d[g.name] = list(v) if isinstance(v, tuple) else v
-            if f.name == "eval" and d.get("integrator") == RECORDED_INTEGRATOR:
-                # The evaluation's integrator keys only when not RK4: the records of earlier
-                # runs (and the steps hashed from them) keep their keys; :meth:`from_record`
-                # reads their absence as RK4.
-                for key in ("integrator", "rtol", "atol"):
-                    del d[key]
-            out[f.name] = d
+            # The evaluation's integrator keys only when not RK4: the records of earlier runs
+            # (and the steps hashed from them) keep their keys; :meth:`from_record` reads their
+            # absence as RK4.
+            out[f.name] = without_rk4_keys(d) if f.name == "eval" else d
         return out
 
     #: The sections whose ``integrator`` a record may leave out (:meth:`from_record`).

@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 
 from hopper.adaptive import DEFAULT_INTEGRATOR
-from hopper.config import RECORDED_INTEGRATOR, ConfigError, with_recorded_integrators
+from hopper.config import ConfigError, with_recorded_integrators, without_rk4_keys
 from hopper.integrate import CRITERIA, integrator_keywords
 from hopper.rl.ppo import PPOSettings
 
@@ -112,15 +112,7 @@ class EvalSettings:
     def to_dict(self) -> dict[str, Any]:
         """Every key; the integrator's only when it is not RK4 (so that the records of earlier
         runs keep their keys; :func:`ppo_config_from_record` reads their absence as RK4)."""
-        return _without_rk4({**dataclasses.asdict(self), "horizons": list(self.horizons)})
-
-
-def _without_rk4(d: dict[str, Any]) -> dict[str, Any]:
-    """A settings record ``d`` without its integrator keys when they say RK4."""
-    if d["integrator"] == RECORDED_INTEGRATOR:
-        for key in ("integrator", "rtol", "atol"):
-            del d[key]
-    return d
+        return without_rk4_keys({**dataclasses.asdict(self), "horizons": list(self.horizons)})
 
 
 def _check_integrator(section: str, integrator: Any, rtol: Any, atol: Any) -> None:
@@ -210,7 +202,7 @@ class SelectSettings:
 
     def to_dict(self) -> dict[str, Any]:
         """Every key; the integrator's only when it is not RK4 (as :meth:`EvalSettings.to_dict`)."""
-        return _without_rk4(dataclasses.asdict(self))
+        return without_rk4_keys(dataclasses.asdict(self))
 
 
 @dataclass(frozen=True)
